@@ -1,0 +1,1 @@
+"""fmgrasp_env."""
