@@ -1,0 +1,193 @@
+"""The grasp model ``M = {G⁰_S, S_X, X}`` of the paper: ranked region grasps, the region and the
+source surface, saved as plain files (``<stem>.npz`` for arrays, ``<stem>.json`` for metadata).
+
+The source mesh is kept in its object frame together with ``T_world_object``, the pose it had
+when the grasps were planned; the grasps themselves are in the world frame (``CONVENTIONS.md``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from correspondence.mesh import Mesh
+from fmgrasp_env.errors import EmptyRegionError, PlannerError
+from fmgrasp_env.gripper import PG70, GripperGeometry
+from fmgrasp_env.planner import (
+    DEFAULT_PARAMS,
+    GraspSet,
+    LoCoMoParams,
+    filter_grasps_in_region,
+    plan_grasps_on_mesh,
+)
+
+__all__ = ["FORMAT_VERSION", "GraspModel", "build_grasp_model"]
+
+#: Bumped whenever the file layout changes; :meth:`GraspModel.load` refuses other versions.
+FORMAT_VERSION = 1
+
+
+def _transform(T: np.ndarray, points: np.ndarray) -> np.ndarray:
+    return points @ T[:3, :3].T + T[:3, 3]
+
+
+@dataclass(frozen=True, eq=False)
+class GraspModel:
+    """Ranked grasps of one region of a source object.
+
+    Attributes:
+        grasps: the region's grasps (G⁰_S), best first, world frame; ``contact_ids`` are vertex
+            ids of ``mesh``.
+        region_vertex_ids: ``(k,)`` sorted vertex ids of the region S_X in ``mesh``.
+        mesh: the full source surface X, object frame, m.
+        T_world_object: ``(4, 4)`` pose of ``mesh`` when the grasps were planned.
+        region_name: label of the region (part name or ``"cluster <id>"``), for reports.
+        table_height: z of the table plane used by the planner, world frame, m.
+    """
+
+    grasps: GraspSet
+    region_vertex_ids: np.ndarray
+    mesh: Mesh
+    T_world_object: np.ndarray
+    region_name: str = ""
+    table_height: float = 0.0
+
+    def __len__(self) -> int:
+        return len(self.grasps)
+
+    @property
+    def vertices_world(self) -> np.ndarray:
+        """``(n, 3)`` source vertices placed in the world frame, m."""
+        return _transform(self.T_world_object, self.mesh.vertices)
+
+    @property
+    def region_vertices_world(self) -> np.ndarray:
+        """``(k, 3)`` region vertices in the world frame, m."""
+        return self.vertices_world[self.region_vertex_ids]
+
+    def save(self, stem: str | os.PathLike[str]) -> tuple[Path, Path]:
+        """Write ``<stem>.npz`` and ``<stem>.json``; returns both paths."""
+        stem = Path(stem)
+        stem.parent.mkdir(parents=True, exist_ok=True)
+        npz, meta = stem.with_name(stem.name + ".npz"), stem.with_name(stem.name + ".json")
+        arrays: dict[str, np.ndarray] = {
+            "vertices": self.mesh.vertices,
+            "faces": self.mesh.faces,
+            "region_vertex_ids": self.region_vertex_ids,
+            "T_world_object": self.T_world_object,
+        }
+        arrays.update({f"grasp_{k}": v for k, v in self.grasps.arrays().items()})
+        np.savez_compressed(npz, allow_pickle=False, **arrays)
+        info = {
+            "format_version": FORMAT_VERSION,
+            "mesh_name": self.mesh.name,
+            "region_name": self.region_name,
+            "table_height": self.table_height,
+            "n_grasps": len(self.grasps),
+            "n_region_vertices": len(self.region_vertex_ids),
+            "planner_params": self.grasps.params.to_dict(),
+            "arrays": npz.name,
+        }
+        meta.write_text(json.dumps(info, indent=2) + "\n", encoding="utf-8")
+        return npz, meta
+
+    @classmethod
+    def load(cls, stem: str | os.PathLike[str]) -> GraspModel:
+        """Read a model written by :meth:`save` (``stem`` with or without extension).
+
+        Raises:
+            PlannerError: missing files or a different ``format_version``.
+        """
+        stem = Path(stem)
+        if stem.suffix in (".npz", ".json"):
+            stem = stem.with_suffix("")
+        npz, meta = stem.with_name(stem.name + ".npz"), stem.with_name(stem.name + ".json")
+        missing = [str(p) for p in (npz, meta) if not p.is_file()]
+        if missing:
+            raise PlannerError(f"grasp model files not found: {', '.join(missing)}")
+        info = json.loads(meta.read_text(encoding="utf-8"))
+        if info.get("format_version") != FORMAT_VERSION:
+            raise PlannerError(
+                f"{meta}: format_version {info.get('format_version')!r} is not supported; "
+                f"valid: {FORMAT_VERSION}"
+            )
+        with np.load(npz) as data:
+            arrays = {k: data[k] for k in data.files}
+        grasps = GraspSet(
+            **{k: arrays[f"grasp_{k}"] for k in GraspSet.ARRAYS},
+            params=LoCoMoParams.from_dict(info["planner_params"]),
+        )
+        mesh = Mesh(arrays["vertices"], arrays["faces"], info.get("mesh_name", ""), validate=False)
+        return cls(
+            grasps=grasps,
+            region_vertex_ids=arrays["region_vertex_ids"],
+            mesh=mesh,
+            T_world_object=arrays["T_world_object"],
+            region_name=str(info.get("region_name", "")),
+            table_height=float(info.get("table_height", 0.0)),
+        )
+
+
+def build_grasp_model(
+    mesh: Mesh,
+    region_vertex_ids: np.ndarray,
+    *,
+    T_world_object: np.ndarray | None = None,
+    table_height: float = 0.0,
+    params: LoCoMoParams = DEFAULT_PARAMS,
+    gripper: GripperGeometry = PG70,
+    region_name: str = "",
+) -> GraspModel:
+    """Plan LoCoMo grasps on the whole source mesh and keep those inside the region.
+
+    Contacts are restricted to the region while planning (every vertex still counts for
+    collisions), so the list is not truncated by better grasps elsewhere; the region filter
+    G⁰ → G⁰_S is then applied explicitly.
+
+    Args:
+        mesh: source surface X in its object frame.
+        region_vertex_ids: ``(k,)`` vertex ids of the selected region S_X.
+        T_world_object: ``(4, 4)`` pose of the mesh on the table; identity if ``None``.
+        table_height: z of the table plane in the world frame, m.
+        params: planner parameters.
+        gripper: jaw geometry.
+        region_name: label stored with the model.
+
+    Raises:
+        EmptyRegionError: the region is empty or no collision-free grasp fits in it.
+    """
+    ids = np.unique(np.asarray(region_vertex_ids, dtype=np.int64))
+    label = region_name or "the selected region"
+    if len(ids) == 0:
+        raise EmptyRegionError(f"{label} holds no vertices")
+    if ids[0] < 0 or ids[-1] >= mesh.n_vertices:
+        raise EmptyRegionError(
+            f"{label}: vertex ids must lie in [0, {mesh.n_vertices - 1}], got {ids[0]}..{ids[-1]}"
+        )
+    T = np.eye(4) if T_world_object is None else np.asarray(T_world_object, dtype=np.float64)
+    grasps = plan_grasps_on_mesh(
+        _transform(T, mesh.vertices),
+        mesh.faces,
+        table_height=table_height,
+        params=params,
+        gripper=gripper,
+        contact_vertex_ids=ids,
+    )
+    grasps = filter_grasps_in_region(grasps, ids)
+    if len(grasps) == 0:
+        raise EmptyRegionError(
+            f"no collision-free grasp of the gripper (max opening {gripper.max_opening:.3f} m) "
+            f"fits with both contacts in {label} ({len(ids)} vertices); choose another region"
+        )
+    return GraspModel(
+        grasps=grasps,
+        region_vertex_ids=ids,
+        mesh=mesh,
+        T_world_object=T,
+        region_name=region_name,
+        table_height=float(table_height),
+    )
