@@ -1,0 +1,100 @@
+"""``match(source, target, method=...)``: the one entry point, returning a :class:`Correspondence`."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import fields
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from correspondence.errors import InvalidOptionError
+from correspondence.mesh import Mesh
+
+__all__ = ["METHODS", "Correspondence", "match"]
+
+#: Valid ``method`` values of :func:`match`.
+METHODS = ("fm", "cpd", "icp")
+
+
+class Correspondence(NamedTuple):
+    """A vertex correspondence between a source and a target mesh."""
+
+    target_to_source: np.ndarray
+    """``(n_target,) int64``: the source vertex matched to each target vertex (T_p : Y → X)."""
+    source_to_target: np.ndarray
+    """``(n_source,) int64``: the target vertex matched to each source vertex."""
+    fmap: np.ndarray | None
+    """``C_ts (k_target, k_source)`` functional map for ``method="fm"``, else None."""
+    timings: dict[str, float]
+    """Wall time per stage, seconds."""
+    info: dict[str, Any] | None = None
+    """Diagnostics (chosen symmetry candidate, scores, ...), or None."""
+
+
+class Timer:
+    """Accumulates wall time per named stage."""
+
+    def __init__(self) -> None:
+        self.timings: dict[str, float] = {}
+        self._t = time.perf_counter()
+
+    def lap(self, stage: str) -> None:
+        now = time.perf_counter()
+        self.timings[stage] = self.timings.get(stage, 0.0) + now - self._t
+        self._t = now
+
+
+def _make_options(cls: type, opts: dict[str, Any], method: str) -> Any:
+    names = {f.name for f in fields(cls)}
+    unknown = sorted(set(opts) - names)
+    if unknown:
+        raise InvalidOptionError(
+            f"unknown option(s) {', '.join(unknown)} for method {method!r}; "
+            f"valid: {', '.join(sorted(names))}"
+        )
+    return cls(**opts)
+
+
+def match(source: Mesh, target: Mesh, method: str = "fm", **opts: Any) -> Correspondence:
+    """Vertex correspondence from ``target`` to ``source`` (and back).
+
+    Args:
+        source: the model mesh X.
+        target: the deformed mesh Y.
+        method: ``"fm"`` (functional maps, :class:`~correspondence.pipeline.FMOptions`),
+            ``"cpd"`` (non-rigid coherent point drift, :class:`~correspondence.baselines.CPDOptions`)
+            or ``"icp"`` (rigid ICP with open3d, :class:`~correspondence.baselines.ICPOptions`).
+        **opts: fields of the method's options dataclass.
+
+    Returns:
+        A :class:`Correspondence`; ``timings["total"]`` is the whole call.
+
+    Raises:
+        InvalidOptionError: unknown method or option.
+    """
+    if not isinstance(source, Mesh) or not isinstance(target, Mesh):
+        raise InvalidOptionError("source and target must be correspondence.Mesh instances")
+    runner: Callable[..., Correspondence]
+    if method == "fm":
+        from correspondence.pipeline import FMOptions, match_fm
+
+        options = _make_options(FMOptions, opts, method)
+        runner = match_fm
+    elif method == "cpd":
+        from correspondence.baselines import CPDOptions, match_cpd
+
+        options = _make_options(CPDOptions, opts, method)
+        runner = match_cpd
+    elif method == "icp":
+        from correspondence.baselines import ICPOptions, match_icp
+
+        options = _make_options(ICPOptions, opts, method)
+        runner = match_icp
+    else:
+        raise InvalidOptionError(f"unknown method {method!r}; valid: {', '.join(METHODS)}")
+    t0 = time.perf_counter()
+    res = runner(source, target, options)
+    res.timings["total"] = time.perf_counter() - t0
+    return res

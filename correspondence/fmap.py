@@ -1,0 +1,277 @@
+"""Functional-map energy and its L-BFGS-B solver.
+
+The map ``C_ts (k_t, k_s)`` minimises a weighted sum of
+
+* descriptor preservation ``‖C A - B‖²`` (``A = Φ_sᵀ M_s F_s``, ``B = Φ_tᵀ M_t F_t``);
+* Laplacian commutativity ``Σ_ij mask_ij C_ij²`` (resolvent mask, Ren et al. 2019);
+* descriptor commutativity ``Σ_f ‖C D_s^f - D_t^f C‖²`` with ``D^f = Φᵀ M diag(f) Φ``;
+* orientation ``Σ_f ‖C O_s^f - O_t^f C‖²`` (Ren et al. 2018) with ``O^f`` the projected operator
+  ``g ↦ ⟨n × ∇f, ∇g⟩``; orientation-reversing maps flip the sign of ``O_t``;
+* area preservation ``‖CᵀC − I‖²``. Without it the minimiser shrinks ``C`` toward zero along
+  every direction the descriptors do not pin down (measured on near-symmetric tubes), which
+  the commutativity terms happily accept.
+
+Each term is divided by its expected value under a random orthogonal map so the weights are
+relative (see :func:`_coefficients`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from scipy.optimize import fmin_l_bfgs_b
+
+from correspondence.errors import InvalidOptionError
+
+__all__ = [
+    "FMapProblem",
+    "FMapWeights",
+    "build_problem",
+    "fmap_energy",
+    "orientation_operators",
+    "resolvent_mask",
+    "solve_fmap",
+]
+
+
+@dataclass(frozen=True)
+class FMapWeights:
+    """Relative weights of the energy terms (each term is normalised first)."""
+
+    descr: float = 1.0
+    lap: float = 1e-2
+    dcomm: float = 1e-1
+    orient: float = 1e-1
+    ortho: float = 1.0
+    """Area preservation ``‖CᵀC − I‖²``: keeps ``C`` from shrinking where descriptors are weak."""
+
+
+class FMapProblem(NamedTuple):
+    """Everything the energy needs, in reduced bases of sizes ``k_s`` and ``k_t``."""
+
+    A: np.ndarray
+    """``(k_s, p)`` source descriptor coefficients."""
+    B: np.ndarray
+    """``(k_t, p)`` target descriptor coefficients."""
+    lap_mask: np.ndarray
+    """``(k_t, k_s)`` Laplacian commutativity weights."""
+    D_s: np.ndarray
+    """``(q, k_s, k_s)`` source multiplication operators."""
+    D_t: np.ndarray
+    """``(q, k_t, k_t)`` target multiplication operators."""
+    O_s: np.ndarray
+    """``(r, k_s, k_s)`` source orientation operators (``r = 0`` disables the term)."""
+    O_t: np.ndarray
+    """``(r, k_t, k_t)`` target orientation operators (sign already applied)."""
+
+
+def resolvent_mask(evals_s: np.ndarray, evals_t: np.ndarray, gamma: float = 0.5) -> np.ndarray:
+    """``(k_t, k_s)`` resolvent commutativity mask of Ren et al. (2019).
+
+    Eigenvalues are scaled by the largest of both so the mask is scale-free.
+    """
+    scale = max(float(evals_s.max()), float(evals_t.max()), 1e-12)
+    ls = np.maximum(evals_s, 0) / scale
+    lt = np.maximum(evals_t, 0) / scale
+
+    def parts(lam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        p = lam**gamma
+        return p / (p**2 + 1), 1 / (p**2 + 1)
+
+    re_s, im_s = parts(ls)
+    re_t, im_t = parts(lt)
+    return (re_t[:, None] - re_s[None, :]) ** 2 + (im_t[:, None] - im_s[None, :]) ** 2
+
+
+def _face_gradients(
+    vertices: np.ndarray, faces: np.ndarray, functions: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-face gradients ``(m, 3, p)`` of vertex functions ``(n, p)``, unit normals, areas."""
+    t = vertices[faces]
+    normal = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    double_area = np.linalg.norm(normal, axis=1)
+    unit = normal / np.maximum(double_area, 1e-30)[:, None]
+    grad = np.zeros((len(faces), 3, functions.shape[1]))
+    for c in range(3):
+        edge = t[:, (c + 2) % 3] - t[:, (c + 1) % 3]  # opposite corner c, counter-clockwise
+        rot = np.cross(unit, edge) / np.maximum(double_area, 1e-30)[:, None]  # (m, 3)
+        grad += rot[:, :, None] * functions[faces[:, c]][:, None, :]
+    return grad, unit, 0.5 * double_area
+
+
+def orientation_operators(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    evecs: np.ndarray,
+    descriptors: np.ndarray,
+) -> np.ndarray:
+    """Projected orientation operators ``O^f_ij = ∫ φ_i ⟨n × ∇f, ∇φ_j⟩`` ``(p, k, k)``.
+
+    The integrand is constant per face; ``∫ φ_i h`` is evaluated with the barycentric rule
+    (a third of the face area at each corner).
+
+    Args:
+        vertices: ``(n, 3)`` positions (unit-area scaling recommended).
+        faces: ``(m, 3)``.
+        evecs: ``(n, k)`` eigenfunctions.
+        descriptors: ``(n, p)`` functions ``f``.
+    """
+    g_phi, unit, area = _face_gradients(vertices, faces, evecs)  # (m, 3, k)
+    g_f, _, _ = _face_gradients(vertices, faces, descriptors)  # (m, 3, p)
+    rot_f = np.cross(unit[:, :, None], g_f, axis=1)  # n × ∇f, (m, 3, p)
+    corner_sum = evecs[faces].sum(axis=1) * (area / 3.0)[:, None]  # (m, k)
+    # pair[f, j, p] = ⟨(n × ∇f_p), ∇φ_j⟩ on face f
+    pair = np.einsum("mdp,mdj->pmj", rot_f, g_phi)
+    return np.einsum("mi,pmj->pij", corner_sum, pair)
+
+
+def build_problem(
+    *,
+    evals_s: np.ndarray,
+    evecs_s: np.ndarray,
+    mass_s: np.ndarray,
+    evals_t: np.ndarray,
+    evecs_t: np.ndarray,
+    mass_t: np.ndarray,
+    descr_s: np.ndarray,
+    descr_t: np.ndarray,
+    k_s: int,
+    k_t: int,
+    op_step: int = 5,
+    orientation: str = "preserving",
+    geometry_s: tuple[np.ndarray, np.ndarray] | None = None,
+    geometry_t: tuple[np.ndarray, np.ndarray] | None = None,
+) -> FMapProblem:
+    """Assemble the reduced operators of the energy.
+
+    Args:
+        evals_s, evecs_s, mass_s: source spectrum ``(k,)``, ``(n_s, k)``, ``(n_s,)``.
+        evals_t, evecs_t, mass_t: target spectrum.
+        descr_s: ``(n_s, p)`` source descriptors (L²-normalised).
+        descr_t: ``(n_t, p)`` matching target descriptors.
+        k_s: source basis size used for ``C``.
+        k_t: target basis size.
+        op_step: every ``op_step``-th descriptor gets commutativity / orientation operators.
+        orientation: ``"preserving"``, ``"reversing"`` or ``"none"``.
+        geometry_s: ``(vertices, faces)`` of the source, needed for the orientation term.
+        geometry_t: ``(vertices, faces)`` of the target.
+    """
+    valid = ("preserving", "reversing", "none")
+    if orientation not in valid:
+        raise InvalidOptionError(f"orientation {orientation!r} unknown; valid: {', '.join(valid)}")
+    Phi_s, Phi_t = evecs_s[:, :k_s], evecs_t[:, :k_t]
+    A = Phi_s.T @ (mass_s[:, None] * descr_s)
+    B = Phi_t.T @ (mass_t[:, None] * descr_t)
+    sub = np.arange(0, descr_s.shape[1], max(op_step, 1))
+    Ws = mass_s[:, None] * Phi_s
+    Wt = mass_t[:, None] * Phi_t
+    D_s = np.einsum("ni,np,nj->pij", Ws, descr_s[:, sub], Phi_s, optimize=True)
+    D_t = np.einsum("ni,np,nj->pij", Wt, descr_t[:, sub], Phi_t, optimize=True)
+    if orientation == "none" or geometry_s is None or geometry_t is None:
+        O_s = np.zeros((0, k_s, k_s))
+        O_t = np.zeros((0, k_t, k_t))
+    else:
+        O_s = orientation_operators(geometry_s[0], geometry_s[1], Phi_s, descr_s[:, sub])
+        O_t = orientation_operators(geometry_t[0], geometry_t[1], Phi_t, descr_t[:, sub])
+        if orientation == "reversing":
+            O_t = -O_t
+    mask = resolvent_mask(evals_s[:k_s], evals_t[:k_t])
+    return FMapProblem(A, B, mask, D_s, D_t, O_s, O_t)
+
+
+def _terms(C: np.ndarray, P: FMapProblem) -> tuple[list[float], list[np.ndarray]]:
+    """Raw energies and gradients of the four terms at ``C``."""
+    R = C @ P.A - P.B
+    e = [float(np.sum(R**2))]
+    g = [2.0 * R @ P.A.T]
+    e.append(float(np.sum(P.lap_mask * C**2)))
+    g.append(2.0 * P.lap_mask * C)
+    for Xs, Xt in ((P.D_s, P.D_t), (P.O_s, P.O_t)):
+        if len(Xs) == 0:
+            e.append(0.0)
+            g.append(np.zeros_like(C))
+            continue
+        Rc = C[None] @ Xs - Xt @ C[None]  # (q, k_t, k_s)
+        e.append(float(np.sum(Rc**2)))
+        g.append(2.0 * (Rc @ Xs.transpose(0, 2, 1) - Xt.transpose(0, 2, 1) @ Rc).sum(axis=0))
+    G = C.T @ C - np.eye(C.shape[1])
+    e.append(float(np.sum(G**2)))
+    g.append(4.0 * C @ G)
+    return e, g
+
+
+def fmap_energy(
+    C: np.ndarray, problem: FMapProblem, coefficients: np.ndarray
+) -> tuple[float, np.ndarray]:
+    """Energy and its analytic gradient ``(k_t, k_s)``.
+
+    Args:
+        C: ``(k_t, k_s)`` functional map.
+        problem: the reduced operators.
+        coefficients: ``(5,)`` effective weights (descr, lap, dcomm, orient, ortho), divided by
+            the normalisation of each term.
+    """
+    e, g = _terms(C, problem)
+    energy = float(np.dot(coefficients, e))
+    grad = sum(c * gi for c, gi in zip(coefficients, g, strict=True))
+    return energy, np.asarray(grad)
+
+
+def _coefficients(problem: FMapProblem, weights: FMapWeights) -> np.ndarray:
+    """Weights divided by each term's expected value under a random orthogonal ``C``.
+
+    For Haar-random orthogonal ``C`` (square), ``E‖CA − B‖² = ‖A‖² + ‖B‖²`` (ignoring the constant
+    row), ``E Σ mask C² = Σ mask / k`` and ``E‖C X_s − X_t C‖² = ‖X_s‖² + ‖X_t‖² −
+    2 tr X_s tr X_t / k``; dividing by these makes the weights relative and scale-free.
+    """
+    k_t, k_s = problem.lap_mask.shape
+    k = max(min(k_t, k_s), 1)
+    taus = [
+        float(np.sum(problem.A[1:] ** 2) + np.sum(problem.B[1:] ** 2)),
+        float(np.sum(problem.lap_mask)) / k,
+    ]
+    for Xs, Xt in ((problem.D_s, problem.D_t), (problem.O_s, problem.O_t)):
+        tr = np.trace(Xs, axis1=1, axis2=2) * np.trace(Xt, axis1=1, axis2=2)
+        taus.append(float(np.sum(Xs**2) + np.sum(Xt**2) - 2.0 * np.sum(tr) / k))
+    taus.append(float(k))  # ‖CᵀC − I‖² at C = 0
+    w = np.array(
+        [weights.descr, weights.lap, weights.dcomm, weights.orient, weights.ortho],
+        dtype=np.float64,
+    )
+    scale = np.array([t if t > 1e-30 else 1.0 for t in taus])
+    return w / scale
+
+
+def solve_fmap(
+    problem: FMapProblem,
+    weights: FMapWeights = FMapWeights(),
+    *,
+    C0: np.ndarray | None = None,
+    max_iter: int = 300,
+) -> np.ndarray:
+    """Minimise the energy with L-BFGS-B and the analytic gradient.
+
+    Args:
+        problem: reduced operators from :func:`build_problem`.
+        weights: relative weights.
+        C0: ``(k_t, k_s)`` initial map (default zeros except ``C[0, 0] = ±1`` matching the
+            constant functions).
+        max_iter: L-BFGS-B iteration cap.
+
+    Returns:
+        ``C_ts (k_t, k_s)``.
+    """
+    k_t, k_s = problem.lap_mask.shape
+    coef = _coefficients(problem, weights)
+    if C0 is None:
+        C0 = np.zeros((k_t, k_s))
+        C0[0, 0] = 1.0
+
+    def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
+        energy, grad = fmap_energy(x.reshape(k_t, k_s), problem, coef)
+        return energy, grad.ravel()
+
+    x, _, _ = fmin_l_bfgs_b(fun, C0.ravel(), maxiter=max_iter, factr=1e6, pgtol=1e-8)
+    return x.reshape(k_t, k_s)

@@ -1,0 +1,235 @@
+"""Laplace–Beltrami operator: cotangent stiffness, lumped mass and the low-frequency spectrum.
+
+Conventions: the stiffness ``W`` is symmetric positive semi-definite (``W @ 1 == 0``), the mass
+``M`` is diagonal, and the generalised problem is ``W φ = λ M φ``. Spectra used for matching are
+computed on the mesh scaled to unit area, so eigenvalues are scale-free.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from typing import Any, NamedTuple
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as sla
+
+from correspondence.errors import DegenerateMeshError, InvalidOptionError
+from correspondence.mesh import Mesh, _edge_face_counts
+
+__all__ = [
+    "MASS_KINDS",
+    "Spectrum",
+    "compute_spectrum",
+    "cotangent_stiffness",
+    "lumped_mass",
+    "mesh_spectrum",
+    "robust_operators",
+]
+
+#: Valid ``kind`` values of :func:`lumped_mass`.
+MASS_KINDS = ("voronoi", "barycentric")
+
+
+class Spectrum(NamedTuple):
+    """The first ``k`` Laplace–Beltrami eigenpairs of a mesh scaled to unit area."""
+
+    evals: np.ndarray
+    """``(k,)`` ascending eigenvalues (unit-area scaling, so dimensionless); ``evals[0] ≈ 0``."""
+    evecs: np.ndarray
+    """``(n, k)`` eigenfunctions, orthonormal for ``mass``: ``evecs.T @ diag(mass) @ evecs = I``."""
+    mass: np.ndarray
+    """``(n,)`` lumped vertex areas of the unit-area mesh (sum to 1)."""
+    stiffness: sp.csr_matrix
+    """``(n, n)`` cotangent stiffness (scale-invariant)."""
+    robust: bool
+    """True when the tufted robust Laplacian was used (non-manifold input)."""
+
+
+def _corner_cotangents(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """``(m, 3)`` cotangent of the angle at each face corner."""
+    t = vertices[faces]
+    # Edge opposite corner c runs between the other two corners.
+    e0 = t[:, 2] - t[:, 1]
+    e1 = t[:, 0] - t[:, 2]
+    e2 = t[:, 1] - t[:, 0]
+    double_area = np.linalg.norm(np.cross(e2, -e1), axis=1)
+    if np.any(double_area <= 0):
+        raise DegenerateMeshError("zero-area faces: the cotangent Laplacian is undefined")
+    # cot at corner 0 is between edges (v1 - v0) = e2 and (v2 - v0) = -e1.
+    cot0 = np.einsum("ij,ij->i", e2, -e1) / double_area
+    cot1 = np.einsum("ij,ij->i", -e2, e0) / double_area
+    cot2 = np.einsum("ij,ij->i", e1, -e0) / double_area
+    return np.stack([cot0, cot1, cot2], axis=1)
+
+
+def cotangent_stiffness(vertices: np.ndarray, faces: np.ndarray) -> sp.csr_matrix:
+    """Cotangent stiffness ``W (n, n)``: ``(W f)_i = ½ Σ_j (cot α_ij + cot β_ij)(f_i - f_j)``.
+
+    Args:
+        vertices: ``(n, 3)`` positions.
+        faces: ``(m, 3)`` vertex indices.
+
+    Returns:
+        Symmetric positive semi-definite CSR matrix with zero row sums.
+    """
+    n = len(vertices)
+    cot = _corner_cotangents(vertices, faces)
+    # The weight of edge (a, b) gets ½ cot of the corner opposite it.
+    ii = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
+    jj = np.concatenate([faces[:, 2], faces[:, 0], faces[:, 1]])
+    ww = 0.5 * np.concatenate([cot[:, 0], cot[:, 1], cot[:, 2]])
+    off = sp.coo_matrix((ww, (ii, jj)), shape=(n, n))
+    off = off + off.T
+    diag = np.asarray(off.sum(axis=1)).ravel()
+    return (sp.diags(diag) - off).tocsr()
+
+
+def lumped_mass(vertices: np.ndarray, faces: np.ndarray, kind: str = "voronoi") -> np.ndarray:
+    """Lumped vertex areas ``(n,)``, m²; they sum to the surface area.
+
+    Args:
+        vertices: ``(n, 3)`` positions.
+        faces: ``(m, 3)`` vertex indices.
+        kind: ``"voronoi"`` (Meyer et al. 2003 mixed Voronoi cells, obtuse triangles split
+            ½ / ¼ / ¼) or ``"barycentric"`` (a third of each face area per corner).
+    """
+    if kind not in MASS_KINDS:
+        raise InvalidOptionError(f"mass kind {kind!r} unknown; valid: {', '.join(MASS_KINDS)}")
+    n = len(vertices)
+    t = vertices[faces]
+    area = 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
+    if kind == "barycentric":
+        corner = np.repeat(area[:, None] / 3.0, 3, axis=1)
+    else:
+        cot = _corner_cotangents(vertices, faces)
+        sq = np.stack(
+            [
+                np.sum((t[:, 2] - t[:, 1]) ** 2, axis=1),
+                np.sum((t[:, 0] - t[:, 2]) ** 2, axis=1),
+                np.sum((t[:, 1] - t[:, 0]) ** 2, axis=1),
+            ],
+            axis=1,
+        )  # squared length of the edge opposite each corner
+        # Voronoi part of corner c: (|e_b|² cot_b + |e_c'|² cot_c') / 8 over the two adjacent edges.
+        corner = np.empty_like(cot)
+        for c in range(3):
+            a, b = (c + 1) % 3, (c + 2) % 3
+            corner[:, c] = (sq[:, a] * cot[:, a] + sq[:, b] * cot[:, b]) / 8.0
+        obtuse = cot < 0
+        any_obtuse = obtuse.any(axis=1)
+        corner[any_obtuse] = area[any_obtuse, None] / 4.0
+        corner[obtuse] = np.repeat(area[:, None], 3, axis=1)[obtuse] / 2.0
+    mass = np.zeros(n)
+    for c in range(3):
+        mass += np.bincount(faces[:, c], weights=corner[:, c], minlength=n)
+    return mass
+
+
+def robust_operators(
+    vertices: np.ndarray, faces: np.ndarray | None
+) -> tuple[sp.csr_matrix, np.ndarray]:
+    """Tufted intrinsic-Delaunay Laplacian (Sharp & Crane 2020) for non-manifold meshes / clouds.
+
+    Args:
+        vertices: ``(n, 3)`` positions.
+        faces: ``(m, 3)`` indices, or None for a point cloud.
+
+    Returns:
+        ``(W, mass)``: stiffness ``(n, n)`` and lumped mass ``(n,)``.
+    """
+    import robust_laplacian
+
+    if faces is None or len(faces) == 0:
+        W, M = robust_laplacian.point_cloud_laplacian(np.asarray(vertices, dtype=np.float64))
+    else:
+        W, M = robust_laplacian.mesh_laplacian(
+            np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
+        )
+    return sp.csr_matrix(W), np.asarray(M.diagonal()).ravel()
+
+
+def _single_thread_blas() -> Any:
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - threadpoolctl ships with scikit-learn
+        return contextlib.nullcontext()
+    return threadpool_limits(1, user_api="blas")
+
+
+def compute_spectrum(
+    stiffness: sp.spmatrix, mass: np.ndarray, k: int, *, robust: bool = False
+) -> Spectrum:
+    """First ``k`` eigenpairs of ``W φ = λ M φ`` by shift-invert Lanczos.
+
+    Args:
+        stiffness: ``(n, n)`` symmetric PSD stiffness.
+        mass: ``(n,)`` positive lumped mass.
+        k: number of eigenpairs, ``1 <= k < n``.
+        robust: recorded in the result.
+    """
+    n = stiffness.shape[0]
+    if not 1 <= k < n:
+        raise InvalidOptionError(f"number of eigenpairs k={k} must lie in [1, {n - 1}]")
+    M = sp.diags(mass).tocsc()
+    W = sp.csc_matrix(stiffness)
+    # Small negative shift: W - σM is positive definite, so the LU never meets a zero pivot.
+    sigma = -1e-2 * float(mass.sum())
+    lu = sla.splu((W - sigma * M).tocsc(), permc_spec="MMD_AT_PLUS_A")
+    op = sla.LinearOperator((n, n), matvec=lu.solve, dtype=np.float64)
+    v0 = np.random.default_rng(0).standard_normal(n)  # fixed start: deterministic output
+    # ARPACK issues many tiny BLAS calls; threaded BLAS only adds contention (measured 5-10x
+    # slower on 2 shared cores), so the solve runs single-threaded.
+    with _single_thread_blas():
+        evals, evecs = sla.eigsh(W, k=k, M=M, sigma=sigma, OPinv=op, which="LM", v0=v0, tol=1e-9)
+    order = np.argsort(evals)
+    evals, evecs = evals[order], evecs[:, order]
+    evals[0] = max(evals[0], 0.0)
+    # Re-normalise against the lumped mass (eigsh already does, up to rounding) and fix signs so
+    # the largest-magnitude entry of each eigenfunction is positive (a deterministic convention).
+    norms = np.sqrt(np.einsum("ij,i,ij->j", evecs, mass, evecs))
+    evecs = evecs / norms
+    flip = evecs[np.abs(evecs).argmax(axis=0), np.arange(k)] < 0
+    evecs[:, flip] *= -1
+    return Spectrum(evals, evecs, mass, sp.csr_matrix(stiffness), robust)
+
+
+def _is_manifold(mesh: Mesh) -> bool:
+    _, counts = _edge_face_counts(mesh.faces, mesh.n_vertices)
+    return bool((counts <= 2).all())
+
+
+def mesh_spectrum(
+    mesh: Mesh, k: int = 100, *, mass_kind: str = "voronoi", robust: bool | None = None
+) -> Spectrum:
+    """Spectrum of ``mesh`` scaled to unit area, cached in ``mesh.cache``.
+
+    Args:
+        mesh: the surface.
+        k: number of eigenpairs.
+        mass_kind: see :func:`lumped_mass`.
+        robust: force (True) or forbid (False) the tufted Laplacian; None picks it for
+            non-manifold meshes only.
+
+    Returns:
+        A :class:`Spectrum` whose mass sums to 1; a cached spectrum with at least ``k`` pairs is
+        truncated instead of recomputed.
+    """
+    if robust is None:
+        robust = not _is_manifold(mesh)
+    key = f"spectrum:{mass_kind}:{'robust' if robust else 'cotan'}"
+    cached: Spectrum | None = mesh.cache.get(key)
+    if cached is not None and len(cached.evals) >= k:
+        return Spectrum(
+            cached.evals[:k], cached.evecs[:, :k], cached.mass, cached.stiffness, cached.robust
+        )
+    area = mesh.area
+    if robust:
+        W, mass = robust_operators(mesh.vertices, mesh.faces)
+        mass = mass / mass.sum()
+    else:
+        W = cotangent_stiffness(mesh.vertices, mesh.faces)
+        mass = lumped_mass(mesh.vertices, mesh.faces, mass_kind) / area
+    spec = compute_spectrum(W, mass, k, robust=bool(robust))
+    mesh.cache[key] = spec
+    return spec

@@ -1,0 +1,195 @@
+"""The functional-map pipeline behind ``match(..., method="fm")``.
+
+Stages (each timed): spectra of both meshes (cached per mesh), WKS + HKS descriptors, the
+functional-map energy solved at a small basis size, symmetry disambiguation, refinement
+(ZoomOut by default) and the two point-to-point maps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from correspondence.api import Correspondence, Timer
+from correspondence.descriptors import hks, normalize_descriptors, wks
+from correspondence.errors import InvalidOptionError
+from correspondence.fmap import FMapWeights, build_problem, solve_fmap
+from correspondence.laplacian import Spectrum, mesh_spectrum
+from correspondence.mesh import Mesh
+from correspondence.pointwise import fmap_to_pointwise
+from correspondence.refine import (
+    REFINEMENTS,
+    bijective_zoomout,
+    invert_nearest,
+    spectral_icp,
+    zoomout,
+)
+from correspondence.symmetry import SYMMETRY_CRITERIA, choose_candidate, sign_flip_candidates
+
+__all__ = ["FMOptions", "match_fm"]
+
+
+@dataclass(frozen=True)
+class FMOptions:
+    """Options of the functional-map pipeline (keyword options of ``match(method="fm")``)."""
+
+    n_eig: int = 100
+    """Eigenpairs computed per mesh (and final ZoomOut size)."""
+    k_opt: int = 30
+    """Basis size in which the energy is optimised."""
+    n_wks: int = 50
+    """WKS energies."""
+    n_hks: int = 16
+    """HKS times (0 disables HKS)."""
+    op_step: int = 5
+    """Every ``op_step``-th descriptor gets commutativity and orientation operators."""
+    weights: FMapWeights = field(default_factory=FMapWeights)
+    """Relative energy weights."""
+    orientation: str = "preserving"
+    """``"preserving"``, ``"reversing"`` or ``"none"``: the orientation term of Ren et al."""
+    refine: str = "zoomout"
+    """One of :data:`~correspondence.refine.REFINEMENTS`."""
+    zoomout_step: int = 5
+    """Basis increment per ZoomOut iteration."""
+    symmetry: str = "extrinsic"
+    """How candidate maps composed with source self-symmetries are ranked; one of
+    :data:`~correspondence.symmetry.SYMMETRY_CRITERIA` (``"off"`` keeps the energy minimiser)."""
+    n_flips: int = 3
+    """Low-frequency eigenfunctions whose sign flips generate the symmetry candidates."""
+    k_probe: int = 40
+    """Basis size to which every candidate is refined before ranking."""
+    landmarks: tuple[tuple[int, ...], tuple[int, ...]] | None = None
+    """Optional ``(source_ids, target_ids)`` of corresponding vertices."""
+    mass: str = "voronoi"
+    """Lumped mass kind, see :func:`~correspondence.laplacian.lumped_mass`."""
+    robust: bool | None = None
+    """Force / forbid the tufted Laplacian (None: only for non-manifold meshes)."""
+    max_iter: int = 300
+    """L-BFGS-B iteration cap."""
+
+    def __post_init__(self) -> None:
+        if self.refine not in REFINEMENTS:
+            raise InvalidOptionError(
+                f"refine {self.refine!r} unknown; valid: {', '.join(REFINEMENTS)}"
+            )
+        if self.symmetry not in SYMMETRY_CRITERIA:
+            raise InvalidOptionError(
+                f"symmetry {self.symmetry!r} unknown; valid: {', '.join(SYMMETRY_CRITERIA)}"
+            )
+        if not 2 <= self.k_opt <= self.n_eig:
+            raise InvalidOptionError(f"k_opt={self.k_opt} must lie in [2, n_eig={self.n_eig}]")
+        if self.n_wks < 1:
+            raise InvalidOptionError(f"n_wks must be >= 1, got {self.n_wks}")
+
+
+def _descriptors(spec: Spectrum, opts: FMOptions, landmarks: np.ndarray | None) -> np.ndarray:
+    parts = [wks(spec.evals, spec.evecs, opts.n_wks)]
+    if opts.n_hks > 0:
+        parts.append(hks(spec.evals, spec.evecs, opts.n_hks))
+    if landmarks is not None and len(landmarks):
+        # Heat kernels centred at the landmarks, at three diffusion times.
+        lam = spec.evals
+        for t in (0.5 / lam[1], 2.0 / lam[1], 8.0 / lam[1]):
+            weights = np.exp(-lam * t)
+            parts.append(spec.evecs @ (weights[:, None] * spec.evecs[landmarks].T))
+    return normalize_descriptors(np.concatenate(parts, axis=1), spec.mass)
+
+
+def _unit_geometry(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
+    return mesh.vertices / np.sqrt(mesh.area), mesh.faces
+
+
+def _refine(C: np.ndarray, src: Spectrum, tgt: Spectrum, opts: FMOptions, k_final: int):
+    if opts.refine == "zoomout":
+        return zoomout(C, src, tgt, k_final=k_final, step=opts.zoomout_step)
+    if opts.refine == "bijective":
+        return bijective_zoomout(C, src, tgt, k_final=k_final, step=opts.zoomout_step)
+    if opts.refine == "icp":
+        return spectral_icp(C, src, tgt)
+    from correspondence.refine import Refined
+
+    return Refined(C, fmap_to_pointwise(C, src.evecs, tgt.evecs), None)
+
+
+def _check_landmarks(
+    opts: FMOptions, source: Mesh, target: Mesh
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    if opts.landmarks is None:
+        return None, None
+    ls = np.asarray(opts.landmarks[0], dtype=np.int64)
+    lt = np.asarray(opts.landmarks[1], dtype=np.int64)
+    if ls.shape != lt.shape or ls.ndim != 1:
+        raise InvalidOptionError("landmarks must be two equally long sequences of vertex ids")
+    if ls.size and (ls.min() < 0 or ls.max() >= source.n_vertices):
+        raise InvalidOptionError(f"source landmark ids must lie in [0, {source.n_vertices - 1}]")
+    if lt.size and (lt.min() < 0 or lt.max() >= target.n_vertices):
+        raise InvalidOptionError(f"target landmark ids must lie in [0, {target.n_vertices - 1}]")
+    return ls, lt
+
+
+def match_fm(source: Mesh, target: Mesh, opts: FMOptions) -> Correspondence:
+    """Functional-map correspondence; see :class:`FMOptions` for the knobs."""
+    timer = Timer()
+    ls, lt = _check_landmarks(opts, source, target)
+    src = mesh_spectrum(source, opts.n_eig, mass_kind=opts.mass, robust=opts.robust)
+    timer.lap("spectrum_source")
+    tgt = mesh_spectrum(target, opts.n_eig, mass_kind=opts.mass, robust=opts.robust)
+    timer.lap("spectrum_target")
+    d_s = _descriptors(src, opts, ls)
+    d_t = _descriptors(tgt, opts, lt)
+    timer.lap("descriptors")
+    k = opts.k_opt
+    use_orient = opts.orientation != "none" and not (src.robust or tgt.robust)
+    problem = build_problem(
+        evals_s=src.evals,
+        evecs_s=src.evecs,
+        mass_s=src.mass,
+        evals_t=tgt.evals,
+        evecs_t=tgt.evecs,
+        mass_t=tgt.mass,
+        descr_s=d_s,
+        descr_t=d_t,
+        k_s=k,
+        k_t=k,
+        op_step=opts.op_step,
+        orientation=opts.orientation if use_orient else "none",
+        geometry_s=_unit_geometry(source),
+        geometry_t=_unit_geometry(target),
+    )
+    timer.lap("operators")
+    C = solve_fmap(problem, opts.weights, max_iter=opts.max_iter)
+    timer.lap("optimise")
+    info: dict = {}
+    k_final = min(opts.n_eig, src.evecs.shape[1], tgt.evecs.shape[1])
+    if opts.symmetry != "off" and opts.n_flips > 0:
+        candidates = sign_flip_candidates(C, src.evals, opts.n_flips)
+        probes = [
+            zoomout(c, src, tgt, k_final=min(opts.k_probe, k_final), step=opts.zoomout_step)
+            for c in candidates
+        ]
+        best, scores = choose_candidate(
+            [p.target_to_source for p in probes],
+            source,
+            target,
+            criterion=opts.symmetry,
+            landmarks=(ls, lt) if ls is not None and lt is not None else None,
+            descriptors=(d_s, d_t, tgt.mass),
+        )
+        info["symmetry_scores"] = scores
+        info["symmetry_choice"] = best
+        C = probes[best].C_ts
+        timer.lap("symmetry")
+    refined = _refine(C, src, tgt, opts, k_final)
+    timer.lap("refine")
+    s2t = refined.source_to_target
+    if s2t is None:
+        s2t = invert_nearest(refined.target_to_source, src, tgt, refined.C_ts)
+    timer.lap("pointwise")
+    return Correspondence(
+        np.asarray(refined.target_to_source, dtype=np.int64),
+        np.asarray(s2t, dtype=np.int64),
+        refined.C_ts,
+        timer.timings,
+        info,
+    )

@@ -1,0 +1,133 @@
+"""Disambiguation of intrinsic self-symmetries.
+
+Purely intrinsic energies cannot tell a map from its composition with a self-symmetry of the
+source: a uniform tube swapped end to end, a left/right symmetric body. Reflections are
+orientation-reversing and are penalised by the orientation term; orientation-preserving
+self-maps are not. For those we generate candidate maps and rank them.
+
+Candidates. A self-symmetry ``S`` of the source acts on eigenfunctions with simple eigenvalues
+as ``φ_i ∘ S = ±φ_i``, so ``C_ts D`` with ``D = diag(1, ±1, ±1, ...)`` on the first few
+non-constant source eigenfunctions is the functional map of the candidate composed with ``S``.
+Every sign pattern of the first ``n_flips`` eigenfunctions is refined briefly with ZoomOut, which
+snaps it to the nearest consistent point map (sign patterns that are not symmetries snap to poor
+maps and score badly).
+
+Criteria (``FMOptions.symmetry``):
+
+* ``"extrinsic"`` (default): a weak extrinsic prior — the candidate whose matched source
+  positions are best explained by one rigid motion of the target, i.e. the smallest residual of
+  the area-weighted Kabsch fit ``min_{R,t} Σ_y m_y ‖R x_T(y) + t − y‖²``. Deformations of a
+  grasped object move it far less than a flip does, and the prior ignores where either mesh sits.
+* ``"landmarks"``: the smallest mean source distance between the images of the caller's target
+  landmarks and their source partners (falls back to ``"extrinsic"`` without landmarks).
+* ``"energy"``: the smallest descriptor residual of the point map; intrinsic only, so it cannot
+  break a true symmetry, but it rejects sign patterns that are not symmetries.
+* ``"off"``: no candidates.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from correspondence.errors import InvalidOptionError
+from correspondence.mesh import Mesh
+
+__all__ = [
+    "SYMMETRY_CRITERIA",
+    "choose_candidate",
+    "kabsch",
+    "rigid_residual",
+    "sign_flip_candidates",
+]
+
+#: Valid values of ``FMOptions.symmetry``.
+SYMMETRY_CRITERIA = ("extrinsic", "landmarks", "energy", "off")
+
+
+def sign_flip_candidates(C_ts: np.ndarray, evals_s: np.ndarray, n_flips: int) -> list[np.ndarray]:
+    """``C_ts D`` for every sign pattern ``D`` of source eigenfunctions ``1..n_flips``.
+
+    The unflipped map comes first. Args: ``C_ts (k_t, k_s)``, source eigenvalues ``(k,)``,
+    the number of flipped eigenfunctions. Returns ``2**n_flips`` maps.
+    """
+    k_s = C_ts.shape[1]
+    n_flips = int(min(n_flips, k_s - 1))
+    out = []
+    for signs in itertools.product((1.0, -1.0), repeat=n_flips):
+        d = np.ones(k_s)
+        d[1 : 1 + n_flips] = signs
+        out.append(C_ts * d[None, :])
+    return out
+
+
+def kabsch(
+    P: np.ndarray, Q: np.ndarray, weights: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation ``R (3, 3)`` and translation ``t (3,)`` minimising ``Σ w ‖R p + t − q‖²``."""
+    w = np.ones(len(P)) if weights is None else np.asarray(weights, dtype=np.float64)
+    w = w / w.sum()
+    cp = w @ P
+    cq = w @ Q
+    H = (P - cp).T @ (w[:, None] * (Q - cq))
+    U, _, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(Vt.T @ U.T))
+    D = np.diag([1.0, 1.0, d if d != 0 else 1.0])
+    R = Vt.T @ D @ U.T
+    return R, cq - R @ cp
+
+
+def rigid_residual(
+    source: Mesh, target: Mesh, target_to_source: np.ndarray, mass_t: np.ndarray | None = None
+) -> float:
+    """RMS residual of the best rigid fit of matched source points onto the target, / √area."""
+    P = source.vertices[target_to_source]
+    Q = target.vertices
+    w = np.ones(len(Q)) if mass_t is None else mass_t
+    R, t = kabsch(P, Q, w)
+    res = np.sum(w * np.sum((P @ R.T + t - Q) ** 2, axis=1)) / np.sum(w)
+    return float(np.sqrt(res) / np.sqrt(target.area))
+
+
+def choose_candidate(
+    target_to_source: list[np.ndarray],
+    source: Mesh,
+    target: Mesh,
+    *,
+    criterion: str = "extrinsic",
+    landmarks: tuple[np.ndarray, np.ndarray] | None = None,
+    descriptors: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+) -> tuple[int, list[float]]:
+    """Index of the best candidate point map and every candidate's score (lower is better).
+
+    Args:
+        target_to_source: candidate maps, each ``(n_t,)``.
+        source: source mesh.
+        target: target mesh.
+        criterion: one of :data:`SYMMETRY_CRITERIA` except ``"off"``.
+        landmarks: ``(source_ids, target_ids)`` for ``"landmarks"``.
+        descriptors: ``(descr_s (n_s, p), descr_t (n_t, p), mass_t (n_t,))`` for ``"energy"``.
+    """
+    if criterion not in SYMMETRY_CRITERIA or criterion == "off":
+        raise InvalidOptionError(
+            f"criterion {criterion!r} unknown; valid: {', '.join(SYMMETRY_CRITERIA[:-1])}"
+        )
+    if criterion == "landmarks" and landmarks is None:
+        criterion = "extrinsic"
+    if criterion == "energy" and descriptors is None:
+        criterion = "extrinsic"
+    scores: list[float] = []
+    for t2s in target_to_source:
+        if criterion == "extrinsic":
+            scores.append(rigid_residual(source, target, t2s))
+        elif criterion == "landmarks":
+            assert landmarks is not None
+            ls, lt = landmarks
+            d = np.linalg.norm(source.vertices[t2s[lt]] - source.vertices[ls], axis=1)
+            scores.append(float(d.mean() / np.sqrt(source.area)))
+        else:
+            assert descriptors is not None
+            ds, dt, mt = descriptors
+            scores.append(float(np.sum(mt[:, None] * (ds[t2s] - dt) ** 2)))
+    return int(np.argmin(scores)), scores
