@@ -1,0 +1,432 @@
+"""Arm control on the real actuators: mink IK, joint and Cartesian moves, gripper open / close.
+
+Nothing here writes ``qpos`` of the arm or the object during a motion: every move sets the PD
+servo references (``pos*`` and ``vel*`` actuators) once per control tick and steps the physics.
+
+IK runs on a separate kinematic model (robot + gripper with the jaws frozen fully open + table,
+no object), compiled once per process and shared by all :class:`Robot` instances.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import mink
+import mujoco
+import numpy as np
+
+from fmgrasp_env.errors import UnreachableGraspError
+from fmgrasp_env.scene import ARM_JOINTS, HOME_Q, Scene, SceneOptions, compose_spec
+
+__all__ = [
+    "VELOCITY_LIMITS",
+    "IKParams",
+    "IKResult",
+    "MotionResult",
+    "Robot",
+    "ik_model",
+    "quintic",
+]
+
+#: KUKA LBR iiwa 14 R820 axis speed limits (data sheet), rad/s.
+VELOCITY_LIMITS = np.deg2rad([85.0, 85.0, 100.0, 75.0, 130.0, 135.0, 135.0])
+
+#: Called once per control tick with the elapsed time of the motion (s); return False to abort.
+TickCallback = Callable[[float], bool]
+
+
+@dataclass(frozen=True)
+class IKParams:
+    """Settings of the IK check.
+
+    Attributes:
+        position_tolerance: converged when the TCP is this close to the target, m.
+        orientation_tolerance: and its orientation this close, rad.
+        max_iterations: per seed.
+        dt: integration step of the differential IK, s; with the velocity limits it bounds a
+            joint's change per iteration to ``v_max * dt``.
+        damping: Levenberg-Marquardt damping of the QP.
+        posture_cost: weight pulling the redundant elbow toward the seed.
+        table_clearance: minimum distance kept between robot geoms and the table, m.
+    """
+
+    position_tolerance: float = 1e-3
+    orientation_tolerance: float = 1e-2
+    max_iterations: int = 30
+    dt: float = 0.5
+    damping: float = 1e-3
+    posture_cost: float = 1e-2
+    table_clearance: float = 0.005
+
+
+class IKResult(NamedTuple):
+    """Outcome of one IK query."""
+
+    q: np.ndarray
+    """(7,) arm joint angles of the best iterate, rad."""
+    converged: bool
+    """Within both tolerances, joint limits and collision free."""
+    position_error: float
+    """Distance from TCP to target, m."""
+    orientation_error: float
+    """Angle between TCP and target orientation, rad."""
+    within_limits: bool
+    """Joint limits respected."""
+    collision_free: bool
+    """No robot geom penetrates the table."""
+    iterations: int
+    """Differential IK iterations used (all seeds)."""
+
+
+class MotionResult(NamedTuple):
+    """Outcome of one motion on the actuators."""
+
+    completed: bool
+    """False if a tick callback aborted the motion."""
+    duration: float
+    """Simulated time spent, s."""
+    tracking_error: float
+    """Largest |q_ref - q| over the motion, rad."""
+
+
+def _ik_spec() -> mujoco.MjSpec:
+    spec = compose_spec(None, options=SceneOptions())
+    for name in ("pg70_grip",):
+        spec.delete(spec.actuator(name))
+    spec.delete(spec.tendon("pg70_opening"))
+    spec.delete(spec.equality("pg70_jaw_coupling"))
+    for side, sign in (("left", -1.0), ("right", 1.0)):
+        spec.delete(spec.joint(f"pg70_{side}_jaw"))
+        spec.body(f"pg70_{side}_jaw").pos = [0.0, sign * 0.034, 0.08]  # frozen fully open
+    return spec
+
+
+@functools.lru_cache(maxsize=1)
+def ik_model() -> mujoco.MjModel:
+    """The shared kinematic model used for IK (arm joints only, jaws frozen open)."""
+    return _ik_spec().compile()
+
+
+def quintic(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Minimum-jerk time scaling: value and derivative (per unit of s) at ``s`` in [0, 1]."""
+    s = np.clip(s, 0.0, 1.0)
+    return 10 * s**3 - 15 * s**4 + 6 * s**5, 30 * s**2 - 60 * s**3 + 30 * s**4
+
+
+class Robot:
+    """Drives the arm and gripper of one :class:`~fmgrasp_env.scene.Scene`.
+
+    Args:
+        scene: the scene to control.
+        ik_params: IK settings.
+        control_period: servo reference update period, s (a multiple of the timestep).
+    """
+
+    def __init__(
+        self, scene: Scene, ik_params: IKParams = IKParams(), control_period: float = 0.01
+    ) -> None:
+        self.scene = scene
+        self.params = ik_params
+        self.nsub = max(1, round(control_period / scene.model.opt.timestep))
+        self.control_period = self.nsub * scene.model.opt.timestep
+        m = ik_model()
+        self._cfg = mink.Configuration(m)
+        self._frame_task = mink.FrameTask(
+            "pg70_tcp", "site", position_cost=1.0, orientation_cost=1.0, lm_damping=1e-3
+        )
+        self._posture = mink.PostureTask(m, cost=ik_params.posture_cost)
+        robot_geoms = [
+            g
+            for g in range(m.ngeom)
+            if m.geom_contype[g] == 2 and m.body(m.geom_bodyid[g]).name not in ("link1", "link2")
+        ]
+        self._robot_geoms = np.array(robot_geoms)
+        self._table = m.geom("table").id
+        self._limits = [
+            mink.ConfigurationLimit(m),
+            mink.VelocityLimit(m, dict(zip(ARM_JOINTS, VELOCITY_LIMITS, strict=True))),
+            mink.CollisionAvoidanceLimit(
+                m,
+                [(robot_geoms, ["table"])],
+                minimum_distance_from_collisions=ik_params.table_clearance,
+                collision_detection_distance=0.05,
+            ),
+        ]
+        self._lower = m.jnt_range[:7, 0]
+        self._upper = m.jnt_range[:7, 1]
+        self._last_q = np.array(HOME_Q)
+        self._fromto = np.zeros(6)
+
+    # ------------------------------------------------------------------ IK
+    def ik(
+        self, T_world_tool: np.ndarray, q0: np.ndarray | None = None, seeds: int = 2
+    ) -> IKResult:
+        """Joint angles that put the TCP at ``T_world_tool`` (4, 4), starting from ``q0``.
+
+        Tries ``q0`` if given, then a seed aimed at the target (home turned by joint 1 toward
+        the target and by joint 7 to its yaw), then the previous solution, until one converges.
+        """
+        T_world_tool = np.asarray(T_world_tool, dtype=float)
+        starts = [np.asarray(q0, dtype=float)] if q0 is not None else []
+        starts += [self._aimed_seed(T_world_tool), self._last_q]
+        target = mink.SE3.from_matrix(T_world_tool)
+        self._frame_task.set_target(target)
+        best: IKResult | None = None
+        total = 0
+        for start in starts[:seeds]:
+            res = self._solve(start)
+            total += res.iterations
+            if (
+                best is None
+                or (res.converged and not best.converged)
+                or (res.converged == best.converged and res.position_error < best.position_error)
+            ):
+                best = res
+            if res.converged:
+                break
+        assert best is not None
+        if best.converged:
+            self._last_q = best.q.copy()
+        return best._replace(iterations=total)
+
+    def _aimed_seed(self, T_world_tool: np.ndarray) -> np.ndarray:
+        q = np.array(HOME_Q)
+        x, y = T_world_tool[:2, 3]
+        q[0] = np.arctan2(y, x)
+        cfg = self._cfg
+        cfg.update(q)
+        R = cfg.get_transform_frame_to_world("pg70_tcp", "site").as_matrix()[:3, :3]
+        # Turn joint 7 (parallel to the tool z here) so the tool x axes line up about tool z.
+        xt = R.T @ T_world_tool[:3, 0]
+        q[6] = float(np.clip(np.arctan2(xt[1], xt[0]), self._lower[6], self._upper[6]))
+        return q
+
+    def _solve(self, q_start: np.ndarray) -> IKResult:
+        p = self.params
+        cfg = self._cfg
+        cfg.update(np.clip(q_start, self._lower, self._upper))
+        self._posture.set_target(cfg.q.copy())
+        tasks = [self._frame_task, self._posture]
+        it = 0
+        err = self._frame_task.compute_error(cfg)
+        while it < p.max_iterations:
+            it += 1
+            vel = mink.solve_ik(cfg, tasks, p.dt, "daqp", damping=p.damping, limits=self._limits)
+            cfg.integrate_inplace(vel, p.dt)
+            err = self._frame_task.compute_error(cfg)
+            if np.linalg.norm(err[:3]) < p.position_tolerance and (
+                np.linalg.norm(err[3:]) < p.orientation_tolerance
+            ):
+                break
+        q = cfg.q.copy()
+        pos_err, rot_err = float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
+        within = bool(np.all(q >= self._lower - 1e-6) and np.all(q <= self._upper + 1e-6))
+        free = self._collision_free(cfg)
+        ok = pos_err < p.position_tolerance and rot_err < p.orientation_tolerance
+        return IKResult(q, ok and within and free, pos_err, rot_err, within, free, it)
+
+    def _collision_free(self, cfg: mink.Configuration) -> bool:
+        m, d = cfg.model, cfg.data
+        for g in self._robot_geoms:
+            if mujoco.mj_geomDistance(m, d, int(g), self._table, 0.01, self._fromto) < 0.0:
+                return False
+        return True
+
+    def ik_or_raise(self, T_world_tool: np.ndarray, q0: np.ndarray | None = None) -> np.ndarray:
+        """Like :meth:`ik` but returns only ``q`` and raises if it does not converge.
+
+        Raises:
+            UnreachableGraspError: with the residual errors in the message.
+        """
+        res = self.ik(T_world_tool, q0)
+        if not res.converged:
+            raise UnreachableGraspError(
+                f"IK did not converge: position error {res.position_error * 1e3:.1f} mm, "
+                f"orientation error {np.rad2deg(res.orientation_error):.1f} deg, "
+                f"within limits {res.within_limits}, collision free {res.collision_free}"
+            )
+        return res.q
+
+    # ------------------------------------------------------------- motions
+    def _run(
+        self, refs: Callable[[float], tuple[np.ndarray, np.ndarray]], duration: float,
+        on_tick: TickCallback | None,
+    ) -> MotionResult:  # fmt: skip
+        sc = self.scene
+        m, d = sc.model, sc.data
+        n = max(1, int(np.ceil(duration / self.control_period - 1e-9)))
+        worst = 0.0
+        for k in range(1, n + 1):
+            t = min(k * self.control_period, duration)
+            q_ref, qd_ref = refs(t)
+            d.ctrl[sc.pos_actuators] = q_ref
+            d.ctrl[sc.vel_actuators] = qd_ref
+            mujoco.mj_step(m, d, nstep=self.nsub)
+            worst = max(worst, float(np.max(np.abs(q_ref - d.qpos[sc.arm_qpos]))))
+            if on_tick is not None and not on_tick(k * self.control_period):
+                return MotionResult(False, k * self.control_period, worst)
+        return MotionResult(True, n * self.control_period, worst)
+
+    def hold(self, duration: float, on_tick: TickCallback | None = None) -> MotionResult:
+        """Keep the current servo references for ``duration`` s."""
+        d, sc = self.scene.data, self.scene
+        q_ref = d.ctrl[sc.pos_actuators].copy()
+        zero = np.zeros(7)
+        return self._run(lambda t: (q_ref, zero), duration, on_tick)
+
+    def move_joints(
+        self,
+        q_target: np.ndarray,
+        speed: float = 0.5,
+        on_tick: TickCallback | None = None,
+    ) -> MotionResult:
+        """Minimum-jerk joint move; peak joint speed is ``speed`` × the data-sheet limit."""
+        sc = self.scene
+        q0 = sc.data.ctrl[sc.pos_actuators].copy()
+        q1 = np.asarray(q_target, dtype=float)
+        # A quintic's peak velocity is 15/8 of the mean velocity.
+        T = max(0.2, float(np.max(np.abs(q1 - q0) / (speed * VELOCITY_LIMITS))) * 1.875)
+
+        def refs(t: float) -> tuple[np.ndarray, np.ndarray]:
+            s, ds = quintic(np.array(t / T))
+            return q0 + s * (q1 - q0), ds / T * (q1 - q0)
+
+        return self._run(refs, T, on_tick)
+
+    def follow(
+        self, q_path: np.ndarray, dt: float, on_tick: TickCallback | None = None
+    ) -> MotionResult:
+        """Track a joint path ``(k, 7)`` sampled every ``dt`` s (piecewise-linear references).
+
+        Raises:
+            UnreachableGraspError: if the path needs more than the data-sheet joint speed × 1.05.
+        """
+        q_path = np.asarray(q_path, dtype=float)
+        qd = np.gradient(q_path, dt, axis=0)
+        duration = (len(q_path) - 1) * dt
+
+        def refs(t: float) -> tuple[np.ndarray, np.ndarray]:
+            x = t / dt
+            i = min(int(x), len(q_path) - 2)
+            a = x - i
+            return q_path[i] + a * (q_path[i + 1] - q_path[i]), qd[i] + a * (qd[i + 1] - qd[i])
+
+        return self._run(refs, duration, on_tick)
+
+    def cartesian_path(
+        self, poses: np.ndarray, q0: np.ndarray | None = None, check_speed: float | None = None,
+        dt: float = 0.0,
+    ) -> np.ndarray:  # fmt: skip
+        """IK along a sequence of TCP poses ``(k, 4, 4)``, each warm-started from the last.
+
+        Returns:
+            ``(k, 7)`` joint path.
+
+        Raises:
+            UnreachableGraspError: if a waypoint does not converge, or (with ``check_speed``, a
+                fraction of the data-sheet limits, and ``dt``) the path is too fast.
+        """
+        sc = self.scene
+        q = sc.data.ctrl[sc.pos_actuators].copy() if q0 is None else np.asarray(q0, float)
+        out = []
+        for T in poses:
+            res = self.ik(T, q, seeds=1)
+            if not res.converged:
+                raise UnreachableGraspError(
+                    f"Cartesian path leaves the workspace at {np.round(T[:3, 3], 3)} "
+                    f"(error {res.position_error * 1e3:.1f} mm, collision free "
+                    f"{res.collision_free})"
+                )
+            # Keep joint 7 on the branch nearest the previous waypoint.
+            q = res.q
+            out.append(q)
+        path = np.array(out)
+        if check_speed is not None and dt > 0 and len(path) > 1:
+            peak = np.max(np.abs(np.diff(path, axis=0)) / dt, axis=0)
+            if np.any(peak > check_speed * VELOCITY_LIMITS * 1.05):
+                raise UnreachableGraspError(
+                    f"Cartesian path needs joint speeds {np.round(np.rad2deg(peak))} deg/s, "
+                    f"above the limits {np.round(np.rad2deg(VELOCITY_LIMITS))}"
+                )
+        return path
+
+    def move_line(
+        self,
+        T_target: np.ndarray,
+        speed: float = 0.1,
+        on_tick: TickCallback | None = None,
+        waypoint_dt: float = 0.05,
+    ) -> MotionResult:
+        """Straight-line TCP move to ``T_target`` at peak ``speed`` m/s (orientation slerped).
+
+        Raises:
+            UnreachableGraspError: if some pose on the line has no IK solution.
+        """
+        poses, dt = line_poses(self.tcp_reference(), T_target, speed, waypoint_dt)
+        path = self.cartesian_path(poses)
+        return self.follow(path, dt, on_tick)
+
+    def tcp_reference(self) -> np.ndarray:
+        """(4, 4) TCP pose at the current servo references (forward kinematics on the IK model)."""
+        sc = self.scene
+        cfg = self._cfg
+        cfg.update(sc.data.ctrl[sc.pos_actuators].copy())
+        return cfg.get_transform_frame_to_world("pg70_tcp", "site").as_matrix()
+
+    # ------------------------------------------------------------- gripper
+    def open_gripper(
+        self, width: float = 0.068, duration: float = 0.5, on_tick: TickCallback | None = None
+    ) -> MotionResult:
+        """Command the pad gap ``width`` (m) and wait ``duration`` s."""
+        sc = self.scene
+        sc.data.ctrl[sc.grip_actuator] = float(np.clip(width, 0.0, 0.068))
+        return self.hold(duration, on_tick)
+
+    def close_gripper(
+        self,
+        force: float | None = None,
+        timeout: float = 1.0,
+        on_tick: TickCallback | None = None,
+    ) -> MotionResult:
+        """Squeeze with ``force`` N per pad (default: the scene's) until the jaws stop moving."""
+        sc = self.scene
+        m, d = sc.model, sc.data
+        f = sc.options.grip_force if force is None else float(force)
+        m.actuator_forcerange[sc.grip_actuator] = (-f, f)
+        d.ctrl[sc.grip_actuator] = m.actuator_ctrlrange[sc.grip_actuator, 0]
+        still = 0
+        t = 0.0
+        dofs = [m.jnt_dofadr[m.joint(n).id] for n in ("pg70_left_jaw", "pg70_right_jaw")]
+        while t < timeout:
+            res = self.hold(self.control_period, on_tick)
+            t += res.duration
+            if not res.completed:
+                return MotionResult(False, t, res.tracking_error)
+            still = still + 1 if np.all(np.abs(d.qvel[dofs]) < 1e-3) else 0
+            if still >= 5 and t > 0.1:
+                break
+        return MotionResult(True, t, 0.0)
+
+
+def line_poses(
+    T_start: np.ndarray, T_end: np.ndarray, speed: float, dt: float
+) -> tuple[np.ndarray, float]:
+    """TCP poses ``(k, 4, 4)`` every ``dt`` s on a minimum-jerk straight line at peak ``speed``."""
+    p0, p1 = T_start[:3, 3], T_end[:3, 3]
+    dist = float(np.linalg.norm(p1 - p0))
+    R0 = mink.SO3.from_matrix(T_start[:3, :3])
+    R1 = mink.SO3.from_matrix(T_end[:3, :3])
+    dR = (R0.inverse() @ R1).log()
+    ang = float(np.linalg.norm(dR))
+    T = max(0.2, 1.875 * dist / speed, 1.875 * ang / 0.5)
+    n = max(2, int(np.ceil(T / dt)) + 1)
+    dt = T / (n - 1)
+    s, _ = quintic(np.linspace(0.0, 1.0, n))
+    poses = np.repeat(np.eye(4)[None], n, axis=0)
+    for i, si in enumerate(s):
+        poses[i, :3, 3] = p0 + si * (p1 - p0)
+        poses[i, :3, :3] = (R0 @ mink.SO3.exp(si * dR)).as_matrix()
+    return poses, dt
