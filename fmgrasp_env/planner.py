@@ -89,7 +89,7 @@ class LoCoMoParams:
     alignment_sigma: float = 0.25
     friction_coefficient: float = 0.5
     n_rotations: int = 12
-    contact_depths: tuple[float, ...] = (0.0, 0.008, 0.016, -0.008)
+    contact_depths: tuple[float, ...] = (0.0, 0.009, 0.018, -0.009)
     clearance: float = 0.004
     min_width: float = 0.003
     max_contact_points: int = 1000
@@ -317,40 +317,100 @@ def _clear_of_table(
     """``(g,)`` True where every box corner is above ``table_z``."""
     ok = np.ones(len(T), dtype=bool)
     for k in range(3):
-        # Finger boxes move with the opening; compute them per grasp from the closed-form centre.
-        centres = np.stack([gripper.boxes(o)[k][0] for o in (0.0, gripper.max_opening)])
-        half = gripper.boxes(0.0)[k][1]
-        frac = (opening / gripper.max_opening)[:, None]
-        c = centres[0] + frac * (centres[1] - centres[0])  # (g, 3), linear in the opening
-        corners = c[:, None, :] + _CORNERS[None] * half  # (g, 8, 3)
+        corners = (
+            _box_centres(gripper, k, opening)[:, None, :]
+            + _CORNERS[None] * gripper.boxes(0.0)[k][1]
+        )  # (g, 8, 3)
         z_world = np.einsum("gj,gcj->gc", T[:, 2, :3], corners) + T[:, 2, 3][:, None]
         ok &= z_world.min(axis=1) >= table_z
     return ok
+
+
+def _box_centres(gripper: GripperGeometry, k: int, opening: np.ndarray) -> np.ndarray:
+    """``(g, 3)`` tool-frame centre of box ``k`` (palm, -y finger, +y finger) per opening."""
+    ends = np.stack([gripper.boxes(o)[k][0] for o in (0.0, gripper.max_opening)])
+    frac = (np.clip(opening, 0.0, gripper.max_opening) / gripper.max_opening)[:, None]
+    return ends[0] + frac * (ends[1] - ends[0])  # linear in the opening
+
+
+def _box_hits(
+    T: np.ndarray,
+    centres_tool: np.ndarray,
+    half: np.ndarray,
+    points: np.ndarray,
+    tree: cKDTree,
+) -> np.ndarray:
+    """``(g,)`` True where some point lies in the box ``(centres_tool[g], half)`` of grasp g.
+
+    Only points in the box's circumscribed ball (a k-d tree query) are transformed.
+    """
+    centres_world = np.einsum("gij,gj->gi", T[:, :3, :3], centres_tool) + T[:, :3, 3]
+    near = tree.query_ball_point(centres_world, float(np.linalg.norm(half)))
+    lens = np.fromiter((len(x) for x in near), dtype=np.int64, count=len(near))
+    if lens.sum() == 0:
+        return np.zeros(len(T), dtype=bool)
+    idx = np.concatenate(near.tolist()).astype(np.int64)
+    g = np.repeat(np.arange(len(T)), lens)
+    local = np.einsum("nji,nj->ni", T[g, :3, :3], points[idx] - centres_world[g])
+    inside = np.all(np.abs(local) <= half, axis=1)
+    return np.bincount(g[inside], minlength=len(T)) > 0
 
 
 def _collision_free_with_points(
     T: np.ndarray,
     opening: np.ndarray,
     points: np.ndarray,
+    tree: cKDTree,
     gripper: GripperGeometry,
     margin: float,
 ) -> np.ndarray:
-    """``(g,)`` True where no point lies inside any inflated gripper box."""
-    R = T[:, :3, :3].astype(np.float32)
-    t = T[:, :3, 3].astype(np.float32)
-    # p_tool = R^T (p - t) = p R - t R, as one batched matmul over the grasps.
-    local = points.astype(np.float32)[None] @ R - (t[:, None, :] @ R)  # (g, n, 3)
-    hit = np.zeros(local.shape[:2], dtype=bool)
-    for k in range(3):
-        centres = np.stack([gripper.boxes(o)[k][0] for o in (0.0, gripper.max_opening)])
-        half = (gripper.boxes(0.0)[k][1] + margin).astype(np.float32)
-        frac = (opening / gripper.max_opening)[:, None]
-        c = (centres[0] + frac * (centres[1] - centres[0])).astype(np.float32)
-        inside = np.abs(local[..., 0] - c[:, None, 0]) <= half[0]
-        inside &= np.abs(local[..., 1] - c[:, None, 1]) <= half[1]
-        inside &= np.abs(local[..., 2] - c[:, None, 2]) <= half[2]
-        hit |= inside
-    return np.asarray(~hit.any(axis=1))
+    """``(g,)`` True where no point lies inside any gripper box inflated by ``margin``."""
+    free = np.ones(len(T), dtype=bool)
+    # Fingers first: they reject most candidates and their balls hold few points; the palm's
+    # large ball is then only searched for the survivors.
+    for k in (1, 2, 0):
+        live = np.flatnonzero(free)
+        if len(live) == 0:
+            break
+        half = gripper.boxes(0.0)[k][1] + margin
+        centres = _box_centres(gripper, k, opening[live])
+        free[live[_box_hits(T[live], centres, half, points, tree)]] = False
+    return free
+
+
+def _axis_blocked_radius(
+    P: np.ndarray,
+    tree: cKDTree,
+    mid: np.ndarray,
+    y: np.ndarray,
+    opening: np.ndarray,
+    side: float,
+    gripper: GripperGeometry,
+    margin: float,
+    reach: float,
+) -> np.ndarray:
+    """``(p,)`` distance from the closing axis of the nearest point in one finger's slab.
+
+    The slab is the layer the finger on ``side`` (-1 or +1 along y) occupies whatever the
+    rotation; a point in it closer to the axis than the finger's inscribed radius blocks every
+    rotation of the pair at once. Only points within ``reach`` of the axis are looked at;
+    ``inf`` where there are none.
+    """
+    fy = gripper.finger_size[1]
+    centre = mid + side * (0.5 * opening + 0.5 * fy)[:, None] * y
+    near = tree.query_ball_point(centre, float(np.hypot(0.5 * fy + margin, reach)))
+    lens = np.fromiter((len(x) for x in near), dtype=np.int64, count=len(near))
+    out = np.full(len(mid), np.inf)
+    if lens.sum() == 0:
+        return out
+    idx = np.concatenate(near.tolist()).astype(np.int64)
+    g = np.repeat(np.arange(len(mid)), lens)
+    d = P[idx] - mid[g]
+    w = side * np.einsum("nj,nj->n", d, y[g])  # outward along this finger's side
+    rho = np.linalg.norm(d - (side * w)[:, None] * y[g], axis=1)
+    in_slab = (w >= 0.5 * opening[g] - margin) & (w <= 0.5 * opening[g] + fy + margin)
+    np.minimum.at(out, g[in_slab], rho[in_slab])
+    return out
 
 
 def _duplicates(T_new: np.ndarray, T_kept: np.ndarray, distance: float, angle: float) -> np.ndarray:
@@ -460,7 +520,23 @@ def plan_grasps(
     a, b, y, width, w_a, w_b = a[best], b[best], y[best], width[best], w_a[best], w_b[best]
 
     preferred = _unit(np.asarray(params.preferred_approach_world, dtype=np.float64))
-    T = _poses(0.5 * (P[a] + P[b]), y, params.n_rotations, preferred)  # (p * rot, 4, 4)
+    mid = 0.5 * (P[a] + P[b])
+    pair_opening = np.minimum(width + 2.0 * params.clearance, gripper.max_opening)
+    # Pair-level rejection: the disc of radius rho_d around the closing axis lies inside a
+    # finger at every rotation for contact depth d, so a surface point there blocks (pair, d).
+    tree = cKDTree(P)
+    fx, _, fz = gripper.finger_size
+    tip = gripper.fingertip_z
+    m = params.collision_margin
+    rho_d = np.minimum(0.5 * fx, np.minimum(tip - depths, depths - (tip - fz))) + m  # (d,)
+    blocked = np.zeros((len(a), len(depths)), dtype=bool)
+    if rho_d.max() > 0:
+        for side in (-1.0, 1.0):
+            rmin = _axis_blocked_radius(
+                P, tree, mid, y, pair_opening, side, gripper, m, float(rho_d.max())
+            )
+            blocked |= rmin[:, None] < rho_d[None, :]
+    T = _poses(mid, y, params.n_rotations, preferred)  # (p * rot, 4, 4)
     n_d = len(depths)
     # Each pose again with the contacts at every pad depth: TCP = midpoint - depth * z.
     T = np.repeat(T, n_d, axis=0)
@@ -468,9 +544,12 @@ def plan_grasps(
     depth = depths[depth_idx]
     T[:, :3, 3] -= depth[:, None] * T[:, :3, 2]
     rep = params.n_rotations * n_d
+    unblocked = ~np.repeat(blocked[:, None, :], params.n_rotations, axis=1).ravel()
     a, b, w_a, w_b = (np.repeat(v, rep) for v in (a, b, w_a, w_b))
-    opening = np.repeat(np.minimum(width + 2.0 * params.clearance, gripper.max_opening), rep)
-    table_ok = _clear_of_table(T, opening, gripper, table_height + params.table_clearance)
+    opening = np.repeat(pair_opening, rep)
+    table_ok = unblocked & _clear_of_table(
+        T, opening, gripper, table_height + params.table_clearance
+    )
     T, opening, a, b, w_a, w_b, depth_idx = (
         v[table_ok] for v in (T, opening, a, b, w_a, w_b, depth_idx)
     )
@@ -487,7 +566,7 @@ def plan_grasps(
     order = np.lexsort((np.abs(depth), -(T[:, :3, 2] @ preferred), -score))
 
     kept: list[int] = []
-    chunk = 64
+    chunk = 128
     for start in range(0, len(order), chunk):
         idx = order[start : start + chunk]
         # Cheap duplicate test against the kept grasps first, the point collision test after.
@@ -495,7 +574,9 @@ def plan_grasps(
         if len(idx) == 0:
             continue
         idx = idx[
-            _collision_free_with_points(T[idx], opening[idx], P, gripper, params.collision_margin)
+            _collision_free_with_points(
+                T[idx], opening[idx], P, tree, gripper, params.collision_margin
+            )
         ]
         for g in idx:
             if _duplicates(T[g : g + 1], T[kept], params.nms_distance, params.nms_angle)[0]:

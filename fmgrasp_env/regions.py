@@ -321,7 +321,7 @@ def render_regions_png(
             out = segmentation.centres[rid] - centroid
             out /= max(float(np.linalg.norm(out)), 1e-9)
             tip = V[ids[np.argmax(V[ids] @ out)]]
-            anchor = tip + 0.12 * float(span.max()) * out
+            anchor = tip + 0.07 * float(span.max()) * out
             ax.text(
                 anchor[0], anchor[1], anchor[2], str(rid),
                 fontsize=13, fontweight="bold", ha="center", va="center", zorder=10,
