@@ -82,6 +82,18 @@ class Prop:
         """Height above the table when resting, m."""
         return self.size[2] if self.kind == "box" else self.size[1]
 
+    def top_grasp(self, T_world_object: np.ndarray, along_x: float = 0.0) -> np.ndarray:
+        """A top-down ``T_world_tool`` closing across the prop's y, ``along_x`` m off centre.
+
+        The pads reach to 5 mm above the table (or 3 cm below the top of a tall prop).
+        """
+        depth = min(0.03, self.height - 0.025)
+        T = np.eye(4)
+        T[:3, :3] = T_world_object[:3, :3] @ np.diag([-1.0, 1.0, -1.0])
+        T[:3, 3] = T_world_object[:3, :3] @ [along_x, 0.0, self.height - depth]
+        T[:3, 3] += T_world_object[:3, 3]
+        return T
+
     @property
     def footprint_radius(self) -> float:
         """Radius of the circle enclosing the footprint, m."""
@@ -219,7 +231,7 @@ def _add_workcell(spec: mujoco.MjSpec, options: SceneOptions) -> None:
         contype=1,
         conaffinity=1,
     )
-    eye, target = np.array([1.55, -1.05, 0.75]), np.array([0.5, 0.0, 0.2])
+    eye, target = np.array([1.75, -1.25, 1.05]), np.array([0.42, 0.0, 0.42])
     cam = world.add_camera(name="scene_camera", pos=eye, fovy=45.0)
     cam.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
     cam.alt.xyaxes = _look_at_xyaxes(eye, target)
@@ -245,6 +257,15 @@ def _hull_inertia(paths: tuple[object, ...], mass: float) -> tuple[np.ndarray, n
         d = np.asarray(ci) - com
         inertia += rho * vi * (Ii + (d @ d) * np.eye(3) - np.outer(d, d))
     return com, inertia
+
+
+def _lowest_point(obj: Prop | MeshObject) -> float:
+    """Lowest z of the collision geometry in the object frame, m."""
+    if isinstance(obj, Prop):
+        return 0.0
+    import trimesh
+
+    return float(min(trimesh.load(str(p), force="mesh").bounds[0][2] for p in obj.hull_paths))  # type: ignore[attr-defined]
 
 
 def _add_object(
@@ -466,6 +487,8 @@ def build_scene(
         if rng is None:
             rng = np.random.default_rng(seed)
         T_world_object = random_object_pose(rng, placement)
+        # Rest the lowest hull point on the table (hulls may reach a few mm below the mesh).
+        T_world_object[2, 3] += max(0.0, -_lowest_point(obj))
     elif obj is not None:
         T_world_object = np.asarray(T_world_object, dtype=float)
     spec = compose_spec(obj, T_world_object, options)

@@ -1,0 +1,96 @@
+"""Believable grasp physics: the protocol's verdicts on props whose outcome is known."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fmgrasp_env import protocol as pr
+from fmgrasp_env import scene as scn
+
+
+def _trial(prop, along_x=0.0, seed=0, **kw):
+    sc = scn.build_scene(prop, seed=seed)
+    return pr.run_trial(sc, prop.top_grasp(sc.T_world_object0, along_x), 0.068, **kw), sc
+
+
+@pytest.fixture(scope="module")
+def box_trial():
+    return _trial(scn.box_prop())
+
+
+def test_centred_box_grasp_passes_all_tests(box_trial):
+    res, sc = box_trial
+    assert res.reached and res.lift and res.rotation and res.shake, res.failure
+    assert res.failure == ""
+    assert res.slip_translation < pr.SlipCriterion().max_translation
+    # The object really travelled with the gripper (after the shake it is held in the air).
+    assert sc.T_world_object()[2, 3] > 0.3
+    assert not sc.warnings()
+
+
+def test_measured_grip_force_matches_command(box_trial):
+    res, _ = box_trial
+    np.testing.assert_allclose(res.grip_force, 50.0, rtol=0.10)
+
+
+def test_contacts_are_on_the_pads_across_the_box(box_trial):
+    res, _ = box_trial
+    prop = scn.box_prop()
+    # Finger contact points (object frame) are on the two side faces y = ∓w/2, ordered −y, +y.
+    np.testing.assert_allclose(res.contacts_object[:, 1], [-0.025, 0.025], atol=3e-3)
+    assert np.all(np.abs(res.contacts_object[:, 0]) < 0.015)
+    assert np.all(res.contacts_object[:, 2] < prop.height)
+
+
+def test_part_test_uses_true_contacts(box_trial):
+    res, _ = box_trial
+    verts = np.array([[0.0, -0.025, 0.07], [0.0, 0.025, 0.07], [0.0, 0.0, 0.10], [0.0, 0.0, 0.0]])
+    assert pr.part_test(res.contacts_object, verts, np.array([0, 1]))
+    assert not pr.part_test(res.contacts_object, verts, np.array([0, 2]))
+    assert not pr.part_test(res.contacts_object, verts, np.array([2, 3]))
+
+
+def test_closing_on_air_fails_the_lift():
+    box = scn.box_prop()
+    sc = scn.build_scene(box, seed=0)
+    T = box.top_grasp(sc.T_world_object0)
+    T[:3, 3] += [0.0, 0.0, 0.2]  # 20 cm above the box
+    res = pr.run_trial(sc, T, 0.068)
+    assert res.reached and not res.lift and not res.rotation and not res.shake
+    assert "without holding" in res.failure
+    np.testing.assert_array_equal(res.grip_force, [0.0, 0.0])
+
+
+def test_centred_cylinder_grasp_passes_all_tests():
+    res, _ = _trial(scn.cylinder_prop(), seed=1)
+    assert res.lift and res.rotation and res.shake, res.failure
+    np.testing.assert_allclose(res.grip_force, 50.0, rtol=0.10)
+
+
+def test_bar_far_end_grasp_fails_under_torque_while_centred_passes():
+    bar = scn.bar_prop()  # 0.3 m, 1 kg
+    centred, _ = _trial(bar)
+    tip, _ = _trial(bar, along_x=0.13)  # 2 cm from the far end
+    assert centred.lift and centred.rotation and centred.shake, centred.failure
+    assert tip.lift, tip.failure
+    assert not (tip.rotation and tip.shake)
+    assert "turned" in tip.failure or "slid" in tip.failure
+    assert tip.slip_rotation > centred.slip_rotation
+
+
+def test_same_seed_same_trial():
+    a, _ = _trial(scn.box_prop(size=(0.04, 0.06, 0.08)), seed=5)
+    b, _ = _trial(scn.box_prop(size=(0.04, 0.06, 0.08)), seed=5)
+    assert a[:5] == b[:5]
+    np.testing.assert_array_equal(a.contacts_world, b.contacts_world)
+    assert a.slip_translation == b.slip_translation and a.sim_time == b.sim_time
+
+
+def test_unreachable_grasp_is_reported_not_raised():
+    box = scn.box_prop()
+    sc = scn.build_scene(box, seed=0)
+    T = box.top_grasp(sc.T_world_object0)
+    T[:3, 3] = [1.5, 0.0, 0.1]
+    res = pr.run_trial(sc, T, 0.068)
+    assert not res.reached and res.failure.startswith("unreachable")
