@@ -1,0 +1,216 @@
+"""Perception: back-projection, table removal, noise, metrics, and reconstruction in the simulator."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+import trimesh
+
+from fmgrasp_env.perception import (
+    CaptureParams,
+    DepthNoise,
+    PerceptionError,
+    backproject,
+    chamfer_distance,
+    intrinsics,
+    map_to_ground_truth,
+    noisy_depth,
+    reconstruct_surface,
+    remove_table_plane,
+    view_candidates,
+    voxel_downsample,
+)
+
+
+def look_down_camera(eye):
+    """MuJoCo camera pose at ``eye`` looking straight down (camera −z = world −z)."""
+    T = np.eye(4)
+    T[:3, 3] = eye
+    return T
+
+
+def test_backprojection_of_a_flat_floor_lands_on_the_floor():
+    K = intrinsics(64, 48, 58.0)
+    T = look_down_camera([0.5, 0.1, 0.8])
+    depth = np.full((48, 64), 0.8, dtype=np.float32)  # floor at z = 0 seen from 0.8 m
+    P = backproject(depth, K, T)
+    assert P.shape == (48 * 64, 3)
+    assert np.allclose(P[:, 2], 0.0, atol=1e-6)  # float32 depth
+    # The footprint is centred under the camera and spans the field of view.
+    half_h = 0.8 * np.tan(np.deg2rad(29.0))
+    assert np.allclose(P[:, :2].mean(axis=0), [0.5, 0.1], atol=1e-6)
+    assert np.ptp(P[:, 1]) == pytest.approx(2 * half_h * (47 / 48), rel=1e-6)
+    # Row 0 is the top of the image = camera +y = world +y for this pose.
+    top = backproject(depth[:1], K, T)
+    assert np.all(top[:, 1] > 0.1)
+    # Depth limits and stride.
+    assert len(backproject(depth, K, T, max_depth=0.5)) == 0
+    assert len(backproject(depth, K, T, stride=2)) == 24 * 32
+
+
+def test_voxel_downsample_averages_points_and_extras():
+    rng = np.random.default_rng(0)
+    P = rng.random((5000, 3)) * 0.01  # a 1 cm cube
+    E = np.tile([1.0, 2.0, 3.0], (len(P), 1))
+    Q, F = voxel_downsample(P, 0.005, E)
+    assert len(Q) == 8
+    assert np.allclose(F, [1.0, 2.0, 3.0])
+    assert np.all((Q > 0) & (Q < 0.01))
+
+
+def table_and_box_cloud(rng, table_z=0.0):
+    g = np.arange(-0.3, 0.3, 0.004)
+    X, Y = np.meshgrid(g, g)
+    table = np.column_stack([X.ravel() + 0.5, Y.ravel(), np.full(X.size, table_z)])
+    table[:, 2] += rng.normal(0.0, 0.0005, len(table))
+    box = trimesh.creation.box((0.05, 0.05, 0.1))
+    box.apply_translation([0.5, 0.0, table_z + 0.05])
+    pts = box.sample(3000, seed=1) if hasattr(box, "sample") else box.vertices
+    return table, np.asarray(pts)
+
+
+def test_plane_removal_leaves_no_table_points():
+    rng = np.random.default_rng(1)
+    for table_z in (0.0, 0.12):
+        table, box = table_and_box_cloud(rng, table_z)
+        P = np.concatenate([table, box])
+        keep, plane = remove_table_plane(P, table_height=table_z, seed=0)
+        assert plane[2] > 0.999 and -plane[3] == pytest.approx(table_z, abs=1e-3)
+        assert not keep[: len(table)].any()
+        # Everything of the box more than 3 mm above the table survives.
+        high = box[:, 2] > table_z + 0.003
+        assert keep[len(table) :][high].all()
+        assert keep.sum() == pytest.approx(high.sum(), rel=0.02)
+
+
+def test_plane_removal_refuses_a_wall():
+    rng = np.random.default_rng(2)
+    g = np.arange(0.0, 0.3, 0.005)
+    Y, Z = np.meshgrid(g, g)
+    wall = np.column_stack([np.full(Y.size, 0.5), Y.ravel(), Z.ravel()])
+    with pytest.raises(PerceptionError, match="no table plane"):
+        remove_table_plane(wall + rng.normal(0, 1e-4, wall.shape), table_height=0.0)
+
+
+def test_depth_noise_is_seeded_and_has_the_stated_sigma():
+    depth = np.full((200, 200), 0.5, dtype=np.float32)
+    noise = DepthNoise(sigma_constant=0.001, sigma_quadratic=0.004)
+    a = noisy_depth(depth, noise, np.random.default_rng(3))
+    b = noisy_depth(depth, noise, np.random.default_rng(3))
+    assert np.array_equal(a, b)
+    assert np.std(a - depth) == pytest.approx(0.001 + 0.004 * 0.25, rel=0.03)
+    q = noisy_depth(depth, DepthNoise(quantum=0.002), np.random.default_rng(0))
+    assert np.allclose(q / 0.002, np.round(q / 0.002), atol=1e-3)
+    assert np.array_equal(noisy_depth(depth, DepthNoise(), np.random.default_rng(0)), depth)
+
+
+def test_chamfer_of_concentric_spheres_is_their_gap():
+    a = trimesh.creation.icosphere(5, radius=0.05)
+    b = trimesh.creation.icosphere(5, radius=0.052)
+    same = chamfer_distance(a.vertices, a.faces, a.vertices, a.faces, n_samples=5000)
+    assert same.mean < 1e-4
+    gap = chamfer_distance(a.vertices, a.faces, b.vertices, b.faces, n_samples=5000)
+    assert gap.mean == pytest.approx(0.002, abs=2e-4)
+
+
+def test_ground_truth_map_recovers_the_vertices_of_a_jittered_copy():
+    gt = trimesh.creation.icosphere(4, radius=0.05)
+    rng = np.random.default_rng(4)
+    jittered = gt.vertices + rng.normal(0.0, 2e-4, gt.vertices.shape)
+    rec_to_gt, dist = map_to_ground_truth(jittered, gt.vertices, gt.faces)
+    assert np.mean(rec_to_gt == np.arange(len(gt.vertices))) > 0.97
+    assert dist.max() < 1e-3
+
+
+def test_view_candidates_look_at_the_target_from_above():
+    target = np.array([0.55, 0.0, 0.05])
+    params = CaptureParams()
+    T = view_candidates(target, params)
+    assert len(T) >= params.n_views
+    # Camera -z toward the target, at the requested distance, above the table.
+    forward = -T[:, :3, 2]
+    to_target = target - T[:, :3, 3]
+    assert np.allclose(np.linalg.norm(to_target, axis=1), params.distance)
+    assert np.allclose(np.einsum("ij,ij->i", forward, to_target / params.distance), 1.0)
+    assert np.all(T[:, 2, 3] > target[2])
+    assert np.allclose(np.linalg.det(T[:, :3, :3]), 1.0)
+    assert T[0, 2, 3] == pytest.approx(target[2] + params.distance, abs=0.02)  # top view first
+
+
+def test_reconstruction_from_a_synthetic_cloud_closes_the_bottom():
+    # A cylinder's side and top as a camera would see them, with outward normals from the
+    # views, on a table; the bottom is never seen.
+    cyl = trimesh.creation.cylinder(0.03, 0.08, sections=128)
+    cyl.apply_translation([0.5, 0.0, 0.04])
+    pts, _ = trimesh.sample.sample_surface_even(cyl, 12000, seed=0)
+    pts = np.asarray(pts)
+    seen = pts[:, 2] > 1e-4
+    pts = pts[seen]
+    g = np.arange(-0.15, 0.15, 0.002)
+    X, Y = np.meshgrid(g, g)
+    table = np.column_stack([X.ravel() + 0.5, Y.ravel(), np.zeros(X.size)])
+    table = table[np.hypot(table[:, 0] - 0.5, table[:, 1]) > 0.031]
+    P = np.concatenate([pts, table])
+    eyes = P + np.array([0.0, 0.0, 0.3])
+    side = np.hypot(P[:, 0] - 0.5, P[:, 1]) > 0.0295
+    eyes[side] = (
+        P[side] + 0.3 * np.column_stack([P[side, 0] - 0.5, P[side, 1], np.zeros(side.sum())]) / 0.03
+    )
+    mesh, cloud, _ = reconstruct_surface(
+        P, eyes, table_height=0.0, target_world=np.array([0.5, 0.0, 0.04])
+    )
+    assert mesh.is_watertight
+    assert abs(mesh.n_vertices - 3000) <= 60
+    assert cloud[:, 2].min() > 0.002  # no table left
+    c = chamfer_distance(mesh.vertices, mesh.faces, cyl.vertices, cyl.faces, n_samples=8000)
+    assert c.mean < 0.001
+
+
+@pytest.fixture(scope="module")
+def box_reconstruction():
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from fmgrasp_env.perception import capture_and_reconstruct
+    from fmgrasp_env.scene import box_prop, build_scene
+
+    T = np.eye(4)
+    T[:3, 3] = [0.55, 0.05, 0.0]
+    size = (0.05, 0.08, 0.10)
+    scene = build_scene(box_prop(size), T_world_object=T)
+    result = capture_and_reconstruct(scene)
+    gt = trimesh.creation.box(size)
+    gt.apply_translation([0.55, 0.05, 0.05])
+    return scene, result, gt
+
+
+def test_simulated_capture_reconstructs_a_box_within_2mm(box_reconstruction):
+    scene, result, gt = box_reconstruction
+    assert len(result.views) == 15
+    assert result.mesh.is_watertight
+    assert abs(result.mesh.n_vertices - 3000) <= 60
+    c = chamfer_distance(result.mesh.vertices, result.mesh.faces, gt.vertices, gt.faces)
+    assert c.mean < 0.002
+    assert c.p95 < 0.004
+    # Volume close to the box's 0.4 l.
+    assert trimesh.Trimesh(result.mesh.vertices, result.mesh.faces).volume == pytest.approx(
+        0.05 * 0.08 * 0.10, rel=0.05
+    )
+    # No table in the stitched cloud, and the arm was put back.
+    assert result.cloud[:, 2].min() > 0.002
+    from fmgrasp_env.scene import HOME_Q
+
+    assert np.allclose(scene.q, HOME_Q)  # the arm is put back where it was
+    # Every view's camera looks at the object: its centre pixel is at the expected range.
+    for v in result.views:
+        to_box = np.array([0.55, 0.05, 0.05]) - v.T_world_cam[:3, 3]
+        assert np.dot(-v.T_world_cam[:3, 2], to_box) / np.linalg.norm(to_box) > 0.99
+
+
+def test_simulated_capture_is_deterministic_without_noise(box_reconstruction):
+    scene, result, _ = box_reconstruction
+    from fmgrasp_env.perception import capture_and_reconstruct
+
+    again = capture_and_reconstruct(scene)
+    assert np.array_equal(again.mesh.vertices, result.mesh.vertices)
+    assert np.array_equal(again.cloud, result.cloud)
