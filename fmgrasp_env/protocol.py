@@ -7,9 +7,18 @@ of 0.25 m amplitude and 10 m/s² peak acceleration (ω = √(a/A) ≈ 6.3 rad/s,
 tests run in that order and stop at the first failure.
 
 Slip criterion (:class:`SlipCriterion`): from the moment the grasp has settled, the pose of the
-object relative to the tool is watched every control tick; a test fails when the object's centre
-of mass has moved more than 2 cm in the tool frame, or the object has turned more than 15°
-relative to the tool, or either pad has been out of contact with the object for 50 ms.
+object relative to the tool is watched every control tick; a test fails when the material point
+of the object that was at the TCP has moved more than 2 cm from it, or the object has turned more
+than 15° relative to the tool, or either pad has been out of contact with the object for 50 ms.
+(The grasp point rather than the centre of mass, so that a long object turning a few degrees
+about the grasp is judged by the rotation limit, not by its lever arm.)
+
+The shake is vertical (world z), tool pointing down with the grasp's yaw, about
+``ProtocolParams.shake_centre``: it swings the load on the grasp between 0 and 2 g. Its peak
+TCP speed (A ω ≈ 1.6 m/s) is above what the real iiwa reaches, so the shake is the one motion
+that is not held to the data-sheet axis speeds. The "90-90" configuration is not defined in the
+paper; we use joint 4 at −90° with the rest at 0 (:data:`Q_9090`), so joint 7 turns the object
+about a horizontal axis and gravity sweeps across the grasp.
 
 Part test: both finger contact points (force-weighted mean of MuJoCo's contacts between each pad
 and the object, at the settled grasp) are taken to the object frame; it passes when the mesh
@@ -55,7 +64,7 @@ class SlipCriterion:
     """When a held object counts as slipped out (see module docstring).
 
     Attributes:
-        max_translation: largest displacement of the object's centre of mass in the tool frame, m.
+        max_translation: largest displacement of the grasped material point from the TCP, m.
         max_rotation: largest rotation of the object relative to the tool, rad.
         contact_loss_time: longest time either pad may be out of contact with the object, s.
     """
@@ -127,7 +136,7 @@ class TrialResult(NamedTuple):
     grip_force: np.ndarray
     """(2,) measured normal force per pad at the settled grasp, N."""
     slip_translation: float
-    """Largest COM displacement in the tool frame seen during the tests, m."""
+    """Largest displacement of the grasped object point from the TCP during the tests, m."""
     slip_rotation: float
     """Largest object rotation relative to the tool seen during the tests, rad."""
     failure: str
@@ -202,20 +211,24 @@ class SlipMonitor:
     def __init__(self, scene: Scene, criterion: SlipCriterion) -> None:
         self.scene = scene
         self.criterion = criterion
-        d = scene.data
-        self._p_ref = self._com_in_tool()
+        d, sc = scene.data, scene
+        # The object's material point at the TCP when the grasp settled, in the object frame.
+        R_wo = d.xmat[sc.object_body].reshape(3, 3)
+        self._p_obj = R_wo.T @ (d.site_xpos[sc.tcp_site] - d.xpos[sc.object_body])
         self._R_ref = self._R_tool_obj()
         self.max_translation = 0.0
         self.max_rotation = 0.0
         self._lost = np.zeros(2)
         self._last_t = 0.0
         self.reason = ""
-        del d
 
-    def _com_in_tool(self) -> np.ndarray:
+    def _grasp_point_offset(self) -> np.ndarray:
+        """Where the grasped material point is now, relative to the TCP, tool frame, m."""
         d, sc = self.scene.data, self.scene
-        R = d.site_xmat[sc.tcp_site].reshape(3, 3)
-        return R.T @ (d.xipos[sc.object_body] - d.site_xpos[sc.tcp_site])
+        R_wt = d.site_xmat[sc.tcp_site].reshape(3, 3)
+        R_wo = d.xmat[sc.object_body].reshape(3, 3)
+        point = d.xpos[sc.object_body] + R_wo @ self._p_obj
+        return R_wt.T @ (point - d.site_xpos[sc.tcp_site])
 
     def _R_tool_obj(self) -> np.ndarray:
         d, sc = self.scene.data, self.scene
@@ -230,7 +243,7 @@ class SlipMonitor:
         dt = max(t - self._last_t, 0.0)
         self._last_t = t
         c = self.criterion
-        tr = float(np.linalg.norm(self._com_in_tool() - self._p_ref))
+        tr = float(np.linalg.norm(self._grasp_point_offset()))
         # trace(R_ref^T R) without forming the product.
         cos = 0.5 * (float(np.vdot(self._R_ref, self._R_tool_obj())) - 1.0)
         rot = float(np.arccos(min(1.0, max(-1.0, cos))))

@@ -171,7 +171,10 @@ class Robot:
         """
         T_world_tool = np.asarray(T_world_tool, dtype=float)
         starts = [np.asarray(q0, dtype=float)] if q0 is not None else []
-        starts += [self._aimed_seed(T_world_tool), self._last_q]
+        aimed = self._aimed_seed(T_world_tool)
+        starts.append(aimed)
+        if not np.allclose(self._last_q, aimed):
+            starts.append(self._last_q)
         target = mink.SE3.from_matrix(T_world_tool)
         self._frame_task.set_target(target)
         best: IKResult | None = None
@@ -212,6 +215,7 @@ class Robot:
         tasks = [self._frame_task, self._posture]
         it = 0
         err = self._frame_task.compute_error(cfg)
+        history = [float(np.linalg.norm(err))]
         while it < p.max_iterations:
             it += 1
             vel = mink.solve_ik(cfg, tasks, p.dt, "daqp", damping=p.damping, limits=self._limits)
@@ -220,6 +224,10 @@ class Robot:
             if np.linalg.norm(err[:3]) < p.position_tolerance and (
                 np.linalg.norm(err[3:]) < p.orientation_tolerance
             ):
+                break
+            # Stalled (at a limit, the table or the workspace boundary): stop early.
+            history.append(float(np.linalg.norm(err)))
+            if it >= 6 and history[-1] > 0.98 * history[-5]:
                 break
         q = cfg.q.copy()
         pos_err, rot_err = float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))

@@ -263,6 +263,8 @@ def _lowest_point(obj: Prop | MeshObject) -> float:
     """Lowest z of the collision geometry in the object frame, m."""
     if isinstance(obj, Prop):
         return 0.0
+    if not obj.hull_paths:
+        raise SceneError("dataset object has no convex hulls; rebuild the dataset")
     import trimesh
 
     return float(min(trimesh.load(str(p), force="mesh").bounds[0][2] for p in obj.hull_paths))  # type: ignore[attr-defined]
@@ -325,6 +327,7 @@ def compose_spec(
     obj: Prop | MeshObject | None,
     T_world_object: np.ndarray | None = None,
     options: SceneOptions = SceneOptions(),
+    with_robot: bool = True,
 ) -> mujoco.MjSpec:
     """The scene as an editable :class:`mujoco.MjSpec` (robot, gripper, table, object).
 
@@ -332,14 +335,19 @@ def compose_spec(
         obj: a :class:`Prop`, a dataset object, or None for a scene without object.
         T_world_object: (4, 4) resting pose of the object frame; identity xy at 0.55 m if None.
         options: physics and camera settings.
+        with_robot: False gives only table and object (the benchmark's baseline model).
     """
-    spec = mujoco.MjSpec.from_file(str(model_path("iiwa14", "iiwa14.xml")))
-    gripper = mujoco.MjSpec.from_file(str(model_path("pg70", "pg70.xml")))
-    for s in (spec, gripper):  # keyframes would not match the composed qpos; Scene.reset homes
-        for key in list(s.keys):
-            s.delete(key)
-    spec.attach(gripper, site=spec.site("attachment_site"), prefix="pg70_")
-    spec.modelname = "fmgrasp_scene"
+    if with_robot:
+        spec = mujoco.MjSpec.from_file(str(model_path("iiwa14", "iiwa14.xml")))
+        gripper = mujoco.MjSpec.from_file(str(model_path("pg70", "pg70.xml")))
+        for s in (spec, gripper):  # keyframes would not match the composed qpos; reset() homes
+            for key in list(s.keys):
+                s.delete(key)
+        spec.attach(gripper, site=spec.site("attachment_site"), prefix="pg70_")
+        spec.modelname = "fmgrasp_scene"
+    else:
+        spec = mujoco.MjSpec()
+        spec.modelname = "fmgrasp_bare"
     spec.option.timestep = options.timestep
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
@@ -347,10 +355,11 @@ def compose_spec(
     spec.visual.global_.offwidth = int(options.render_size[0])
     spec.visual.global_.offheight = int(options.render_size[1])
     spec.visual.quality.shadowsize = 2048
-    spec.actuator("pg70_grip").forcerange = [-options.grip_force, options.grip_force]
-    cam = spec.camera("pg70_wrist_camera")
-    cam.fovy = float(options.camera.fovy_deg)
-    cam.resolution = [options.camera.width, options.camera.height]
+    if with_robot:
+        spec.actuator("pg70_grip").forcerange = [-options.grip_force, options.grip_force]
+        cam = spec.camera("pg70_wrist_camera")
+        cam.fovy = float(options.camera.fovy_deg)
+        cam.resolution = [options.camera.width, options.camera.height]
     _add_workcell(spec, options)
     if obj is not None:
         if T_world_object is None:

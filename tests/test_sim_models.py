@@ -119,6 +119,8 @@ def test_dataset_scene_steps_without_warnings(family, config):
         obj = dataset.load_object(family, config)
     except Exception as exc:  # pragma: no cover - assets not built on this machine
         pytest.skip(f"dataset object unavailable: {exc}")
+    if not obj.hull_paths:
+        pytest.skip(f"{family} c{config} has no convex hulls yet (dataset being rebuilt)")
     sc = scn.build_scene(obj, seed=0)
     _step_clean(sc.model, sc.data, 300)
     assert sc.model.body_mass[sc.object_body] == pytest.approx(obj.mass)
