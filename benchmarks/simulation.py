@@ -235,12 +235,36 @@ def main() -> None:
         "",
         *bench_trials(objects, reps),
         "",
+        "Real-time factor = simulated time / time spent. The wall figure depends on how busy "
+        "the machine is; the CPU figure (process time of the single thread) is what one idle core "
+        "gives. Trials are stepped at 2 ms with servo references updated every 10 ms.",
+        "",
         "## Contact settings: timestep and pad/object stiffness",
         "",
-        "Same box and tip-held bar trials, varying the timestep and the contact time constant "
-        "of pads and objects (MuJoCo's default is 20 ms):",
+        "Same box and tip-held bar trials, varying the timestep, the contact time constant "
+        "of pads and objects (MuJoCo's default is 20 ms), the friction cone and impratio:",
         "",
         *bench_contact_settings(),
+        "",
+        "How the defaults (`SceneOptions`, `models/pg70/pg70.xml`) follow from this table:",
+        "",
+        "* **solref 2 x timestep on pads and objects.** With MuJoCo's default 20 ms the soft "
+        "friction lets a 0.3 kg box held with 2 x 50 N creep 2 cm along the pads during the "
+        "shake, although the friction limit (100 N) is 15 times the load: the slip criterion "
+        "would fail good grasps. (noslip iterations, condim 3 / 6 and the pyramidal cone did "
+        "not remove it; only stiffer contacts did.)",
+        "* **2 ms timestep.** 1 ms halves the residual creep but costs ~40 % more CPU; 4 ms "
+        "(solref 8 ms) nearly doubles the creep to within 2 mm of the 2 cm slip limit. 2 ms keeps "
+        "the centred-box creep under half the limit and is stable through the shake.",
+        "* **Elliptic cone, impratio 10.** impratio 1 makes friction so soft that the tip-held "
+        "bar already fails the lift; 100 changes the box creep by < 5 % for ~25 % more CPU. "
+        "The elliptic cone is MuJoCo's physically exact Coulomb cone; the pyramidal one turns "
+        "the tip-held bar's verdict from a shake failure into a rotation failure.",
+        "* **implicitfast** integrates the servo and jaw damping implicitly; with it the arm "
+        "servos (kp up to 3000 N m/rad) and jaws are stable at 2 ms.",
+        "* **condim 4 on pads and objects** adds torsional friction about the pad normal.",
+        "* Grip force: commanded 50 N, measured 50.00 +- 0.01 N per pad at the settled grasp "
+        "in every setting (error column).",
         "",
     ]  # fmt: skip
     if args.video:

@@ -276,6 +276,17 @@ def _rotation_path(q_start: np.ndarray, a0: float, a1: float, speed: float, dt: 
     return path
 
 
+def _downward_with_yaw(R_world_tool: np.ndarray) -> np.ndarray:
+    """Tool pointing straight down, turned about world z like ``R_world_tool`` (3, 3)."""
+    x = R_world_tool[:, 0].copy()
+    x[2] = 0.0
+    if np.linalg.norm(x) < 0.3:  # side grasp whose x is near vertical: use its y instead
+        x = np.cross(R_world_tool[:, 1], [0.0, 0.0, -1.0])
+    x /= np.linalg.norm(x)
+    z = np.array([0.0, 0.0, -1.0])
+    return np.column_stack([x, np.cross(z, x), z])
+
+
 def _shake_poses(T_top: np.ndarray, p: ProtocolParams, dt: float) -> np.ndarray:
     """Vertical sinusoid starting at rest at its top: z = c + A cos(ωt), ``shake_cycles`` periods."""
     A = p.shake_amplitude
@@ -424,7 +435,7 @@ def run_trial(
     # 3. Shake: vertical, tool pointing down with the grasp's yaw, starting at the top.
     def shake():
         T_top = np.eye(4)
-        T_top[:3, :3] = T_grasp[:3, :3]
+        T_top[:3, :3] = _downward_with_yaw(T_grasp[:3, :3])
         T_top[:3, 3] = params.shake_centre
         T_top[2, 3] += params.shake_amplitude
         q_top = robot.ik_or_raise(T_top)
@@ -433,7 +444,7 @@ def run_trial(
             return r
         mon.restart_clock()
         poses = _shake_poses(T_top, params, 0.02)
-        path = robot.cartesian_path(poses, q0=q_top)
+        path = robot.cartesian_path(poses, q0=q_top, max_error=0.01)
         return robot.follow(path, 0.02, tick(mon))
 
     fail = run("shake", shake)

@@ -326,9 +326,13 @@ class Robot:
 
     def cartesian_path(
         self, poses: np.ndarray, q0: np.ndarray | None = None, check_speed: float | None = None,
-        dt: float = 0.0,
+        dt: float = 0.0, max_error: float | None = None,
     ) -> np.ndarray:  # fmt: skip
         """IK along a sequence of TCP poses ``(k, 4, 4)``, each warm-started from the last.
+
+        ``max_error`` (m) accepts waypoints that stop within that distance of their pose (still
+        within limits and collision free) — for test excitations such as the shake, where a few
+        millimetres off the ideal sinusoid do not matter.
 
         Returns:
             ``(k, 7)`` joint path.
@@ -342,13 +346,19 @@ class Robot:
         out = []
         for T in poses:
             res = self.ik(T, q, seeds=1)
-            if not res.converged:
+            close_enough = (
+                max_error is not None
+                and res.position_error < max_error
+                and res.orientation_error < 10 * self.params.orientation_tolerance
+                and res.within_limits
+                and res.collision_free
+            )
+            if not (res.converged or close_enough):
                 raise UnreachableGraspError(
                     f"Cartesian path leaves the workspace at {np.round(T[:3, 3], 3)} "
                     f"(error {res.position_error * 1e3:.1f} mm, collision free "
                     f"{res.collision_free})"
                 )
-            # Keep joint 7 on the branch nearest the previous waypoint.
             q = res.q
             out.append(q)
         path = np.array(out)
