@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,7 +26,7 @@ from fmgrasp_env.planner import (
     plan_grasps_on_mesh,
 )
 
-__all__ = ["FORMAT_VERSION", "GraspModel", "build_grasp_model"]
+__all__ = ["FORMAT_VERSION", "GraspModel", "build_grasp_model", "centre_of_mass"]
 
 #: Bumped whenever the file layout changes; :meth:`GraspModel.load` refuses other versions.
 FORMAT_VERSION = 1
@@ -33,6 +34,19 @@ FORMAT_VERSION = 1
 
 def _transform(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     return points @ T[:3, :3].T + T[:3, 3]
+
+
+def centre_of_mass(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """``(3,)`` centre of mass of a closed surface at uniform density (signed tetrahedra), m.
+
+    Falls back to the area-weighted surface centroid when the enclosed volume is ~0.
+    """
+    t = vertices[faces]
+    vol = np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])) / 6.0
+    if abs(vol.sum()) > 1e-12:
+        return (vol[:, None] * t.sum(axis=1) / 4.0).sum(axis=0) / vol.sum()
+    area = 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
+    return (area[:, None] * t.mean(axis=1)).sum(axis=0) / max(area.sum(), 1e-30)
 
 
 @dataclass(frozen=True, eq=False)
@@ -68,6 +82,21 @@ class GraspModel:
     def region_vertices_world(self) -> np.ndarray:
         """``(k, 3)`` region vertices in the world frame, m."""
         return self.vertices_world[self.region_vertex_ids]
+
+    def first_feasible(self, is_feasible: Callable[[np.ndarray, float], bool]) -> int:
+        """Rank of the best grasp ``is_feasible(T_world_tool, opening)`` accepts (e.g. an IK
+        check of grasp and pre-grasp), as the paper executes the top *feasible* grasp.
+
+        Raises:
+            EmptyRegionError: no grasp is feasible.
+        """
+        for k in range(len(self.grasps)):
+            if is_feasible(self.grasps.T_world_tool[k], float(self.grasps.opening[k])):
+                return k
+        raise EmptyRegionError(
+            f"none of the {len(self.grasps)} grasps of {self.region_name or 'the region'} is "
+            f"feasible; move the object or choose another region"
+        )
 
     def save(self, stem: str | os.PathLike[str]) -> tuple[Path, Path]:
         """Write ``<stem>.npz`` and ``<stem>.json``; returns both paths."""
@@ -141,6 +170,7 @@ def build_grasp_model(
     params: LoCoMoParams = DEFAULT_PARAMS,
     gripper: GripperGeometry = PG70,
     region_name: str = "",
+    weight_by_com: bool = True,
 ) -> GraspModel:
     """Plan LoCoMo grasps on the whole source mesh and keep those inside the region.
 
@@ -156,6 +186,8 @@ def build_grasp_model(
         params: planner parameters.
         gripper: jaw geometry.
         region_name: label stored with the model.
+        weight_by_com: weight the LoCoMo score by the lever of gravity about the closing axis,
+            with the mesh's uniform-density centre of mass (see ``LoCoMoParams.com_scale``).
 
     Raises:
         EmptyRegionError: the region is empty or no collision-free grasp fits in it.
@@ -169,9 +201,11 @@ def build_grasp_model(
             f"{label}: vertex ids must lie in [0, {mesh.n_vertices - 1}], got {ids[0]}..{ids[-1]}"
         )
     T = np.eye(4) if T_world_object is None else np.asarray(T_world_object, dtype=np.float64)
+    V = _transform(T, mesh.vertices)
     grasps = plan_grasps_on_mesh(
-        _transform(T, mesh.vertices),
+        V,
         mesh.faces,
+        com_world=centre_of_mass(V, mesh.faces) if weight_by_com else None,
         table_height=table_height,
         params=params,
         gripper=gripper,

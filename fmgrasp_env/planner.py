@@ -82,6 +82,10 @@ class LoCoMoParams:
         nms_distance: grasps whose TCPs are closer than this (m) *and* whose orientations differ
             by less than ``nms_angle`` are duplicates; only the better one is kept (0 = off).
         nms_angle: see ``nms_distance``, rad.
+        com_scale: only when a centre of mass is passed to :func:`plan_grasps`: the score is
+            multiplied by ``exp(-d^2 / (2 com_scale^2))``, ``d`` the distance from the centre of
+            mass to the closing axis, m. Gravity about the closing axis is resisted only by the
+            pads' torsional friction, so a short lever keeps the object from turning in the grip.
     """
 
     sphere_radius: float | None = None
@@ -103,6 +107,7 @@ class LoCoMoParams:
     max_grasps: int = 200
     nms_distance: float = 0.004
     nms_angle: float = 0.35
+    com_scale: float = 0.05
 
     def radius(self, gripper: GripperGeometry = PG70) -> float:
         """The neighbourhood radius in use, m."""
@@ -147,7 +152,8 @@ class GraspSet:
         contacts_world: ``(g, 2, 3)`` finger contacts, ordered (-y finger, +y finger), m.
         contact_ids: ``(g, 2)`` indices of the contacts in the planned point cloud.
         contact_probability: ``(g, 2)`` LoCoMo probability of each contact, in [0, 1].
-        score: ``(g,)`` product of the two contact probabilities (the ranking key).
+        score: ``(g,)`` the ranking key: product of the two contact probabilities, times the
+            centre-of-mass lever weight when the planner was given a centre of mass.
         T_world_pregrasp: ``(g, 4, 4)`` grasp moved back along tool -z.
         T_world_postgrasp: ``(g, 4, 4)`` grasp lifted along world +z.
     """
@@ -435,6 +441,7 @@ def plan_grasps(
     gripper: GripperGeometry = PG70,
     weights: np.ndarray | None = None,
     contact_mask: np.ndarray | None = None,
+    com_world: np.ndarray | None = None,
 ) -> GraspSet:
     """Plan collision-free parallel-jaw grasps on an oriented point cloud, best first.
 
@@ -447,6 +454,9 @@ def plan_grasps(
         weights: ``(n,)`` sample weights for the moments (vertex areas on a mesh).
         contact_mask: ``(n,)`` bool; only these points may be finger contacts (every point still
             counts for collisions). This plans a region's grasps without truncating them away.
+        com_world: ``(3,)`` centre of mass of the object, m; when given the LoCoMo score is
+            weighted by the lever of gravity about the closing axis (``params.com_scale``).
+            Without it the ranking is the pure LoCoMo product of the contact probabilities.
 
     Returns:
         A :class:`GraspSet` of at most ``params.max_grasps`` grasps; empty when none fits.
@@ -563,6 +573,11 @@ def plan_grasps(
     p_a = np.exp(-np.einsum("ij,ij->i", delta_a, delta_a) * inv_two_var) * w_a
     p_b = np.exp(-np.einsum("ij,ij->i", delta_b, delta_b) * inv_two_var) * w_b
     score = p_a * p_b
+    if com_world is not None:
+        r = np.asarray(com_world, dtype=np.float64) - 0.5 * (P[a] + P[b])
+        y_g = T[:, :3, 1]
+        lever = np.linalg.norm(r - np.einsum("ij,ij->i", r, y_g)[:, None] * y_g, axis=1)
+        score = score * np.exp(-(lever**2) / (2.0 * params.com_scale**2))
     order = np.lexsort((np.abs(depth), -(T[:, :3, 2] @ preferred), -score))
 
     kept: list[int] = []
@@ -617,6 +632,7 @@ def plan_grasps_on_mesh(
     params: LoCoMoParams = DEFAULT_PARAMS,
     gripper: GripperGeometry = PG70,
     contact_vertex_ids: np.ndarray | None = None,
+    com_world: np.ndarray | None = None,
 ) -> GraspSet:
     """:func:`plan_grasps` on a mesh's vertices, with area-weighted normals and moments.
 
@@ -627,6 +643,7 @@ def plan_grasps_on_mesh(
         params: planner parameters.
         gripper: jaw geometry.
         contact_vertex_ids: ``(k,)`` vertices allowed as contacts (a region); ``None`` = all.
+        com_world: centre of mass for the lever weighting (see :func:`plan_grasps`).
 
     Returns:
         A :class:`GraspSet`; its ``contact_ids`` are vertex ids of the mesh.
@@ -650,6 +667,7 @@ def plan_grasps_on_mesh(
         gripper=gripper,
         weights=vertex_areas(V, F),
         contact_mask=mask,
+        com_world=com_world,
     )
 
 

@@ -274,3 +274,36 @@ def test_3000_point_cloud_is_planned_quickly():
     elapsed = time.perf_counter() - t0
     assert len(g) > 0
     assert elapsed < 3.0  # target 2 s; slack for a loaded CI core
+
+
+def test_centre_of_mass_weighting_prefers_short_levers():
+    # A 30 cm bar lying on the table: pure LoCoMo ranks every pinch of the flat sides alike;
+    # with the centre of mass the best grasps close around the middle.
+    P, N = box_cloud((0.30, 0.04, 0.04), 0.004)
+    com = P.mean(axis=0)
+    plain = plan_grasps(P, N, table_height=0.0)
+    weighted = plan_grasps(P, N, table_height=0.0, com_world=com)
+
+    def lever(g):
+        mid = g.contacts_world.mean(axis=1)
+        r = com - mid
+        y = g.T_world_tool[:, :3, 1]
+        return np.linalg.norm(r - np.einsum("ij,ij->i", r, y)[:, None] * y, axis=1)
+
+    assert np.median(lever(weighted.take(slice(0, 10)))) < 0.01
+    assert np.median(lever(plain.take(slice(0, 10)))) > np.median(
+        lever(weighted.take(slice(0, 10)))
+    )
+    assert np.all(np.diff(weighted.score) <= 1e-15)
+
+
+def test_first_feasible_skips_rejected_grasps():
+    mesh = box_mesh()
+    model = build_grasp_model(mesh, np.arange(mesh.n_vertices))
+    top_z = model.grasps.T_world_tool[:, 2, 3]
+    # Pretend only grasps with the TCP higher than the best one's are reachable.
+    limit = float(top_z[0]) + 0.003
+    k = model.first_feasible(lambda T, opening: T[2, 3] > limit)
+    assert k > 0 and top_z[k] > limit and np.all(top_z[:k] <= limit)
+    with pytest.raises(EmptyRegionError, match="feasible"):
+        model.first_feasible(lambda T, opening: False)
