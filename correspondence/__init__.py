@@ -1,8 +1,15 @@
 """correspondence: functional-map shape correspondence with CPD and ICP baselines.
 
 Pure numpy / scipy; importing it never imports MuJoCo.
+
+>>> import correspondence as cr
+>>> res = cr.match(cr.Mesh.load("source.obj"), cr.Mesh.load("target.obj"), method="fm")
+>>> res.target_to_source  # (n_target,) source vertex of every target vertex
 """
 
+from correspondence.api import METHODS, Correspondence, match
+from correspondence.baselines import CPDOptions, ICPOptions
+from correspondence.descriptors import hks, wks
 from correspondence.errors import (
     CorrespondenceError,
     DegenerateMeshError,
@@ -13,18 +20,46 @@ from correspondence.errors import (
     MeshValidationError,
     NonManifoldMeshError,
 )
+from correspondence.fmap import FMapWeights
+from correspondence.laplacian import Spectrum, cotangent_stiffness, lumped_mass, mesh_spectrum
 from correspondence.mesh import MESH_FORMATS, Mesh, validate_mesh
+from correspondence.metrics import (
+    GeodesicOracle,
+    bijectivity,
+    coverage,
+    geodesic_error,
+    region_iou,
+)
+from correspondence.pipeline import FMOptions
 
 __all__ = [
     "MESH_FORMATS",
+    "METHODS",
+    "CPDOptions",
+    "Correspondence",
     "CorrespondenceError",
     "DegenerateMeshError",
     "DisconnectedMeshError",
+    "FMOptions",
+    "FMapWeights",
+    "GeodesicOracle",
+    "ICPOptions",
     "InvalidOptionError",
     "Mesh",
     "MeshFormatError",
     "MeshLoadError",
     "MeshValidationError",
     "NonManifoldMeshError",
+    "Spectrum",
+    "bijectivity",
+    "cotangent_stiffness",
+    "coverage",
+    "geodesic_error",
+    "hks",
+    "lumped_mass",
+    "match",
+    "mesh_spectrum",
+    "region_iou",
     "validate_mesh",
+    "wks",
 ]

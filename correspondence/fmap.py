@@ -122,9 +122,25 @@ def orientation_operators(
     g_f, _, _ = _face_gradients(vertices, faces, descriptors)  # (m, 3, p)
     rot_f = np.cross(unit[:, :, None], g_f, axis=1)  # n × ∇f, (m, 3, p)
     corner_sum = evecs[faces].sum(axis=1) * (area / 3.0)[:, None]  # (m, k)
-    # pair[f, j, p] = ⟨(n × ∇f_p), ∇φ_j⟩ on face f
-    pair = np.einsum("mdp,mdj->pmj", rot_f, g_phi)
-    return np.einsum("mi,pmj->pij", corner_sum, pair)
+    m, _, k = g_phi.shape
+    p = g_f.shape[2]
+    # pair[f, p, j] = ⟨(n × ∇f_p), ∇φ_j⟩ on face f, summed over the 3 coordinates
+    pair = np.zeros((m, p, k))
+    for d in range(3):
+        pair += rot_f[:, d, :, None] * g_phi[:, d, None, :]
+    ops = corner_sum.T @ pair.reshape(m, p * k)  # (k, p*k)
+    return ops.reshape(k, p, k).transpose(1, 0, 2)
+
+
+def _multiplication_operators(
+    evecs: np.ndarray, mass: np.ndarray, functions: np.ndarray
+) -> np.ndarray:
+    """``D^f = Φᵀ M diag(f) Φ`` for every column ``f`` of ``functions (n, p)``, ``(p, k, k)``."""
+    n, k = evecs.shape
+    p = functions.shape[1]
+    weighted = (mass[:, None] * functions)[:, :, None] * evecs[:, None, :]  # (n, p, k)
+    ops = weighted.reshape(n, p * k).T @ evecs  # (p*k, k)
+    return ops.reshape(p, k, k)
 
 
 def build_problem(
@@ -165,10 +181,8 @@ def build_problem(
     A = Phi_s.T @ (mass_s[:, None] * descr_s)
     B = Phi_t.T @ (mass_t[:, None] * descr_t)
     sub = np.arange(0, descr_s.shape[1], max(op_step, 1))
-    Ws = mass_s[:, None] * Phi_s
-    Wt = mass_t[:, None] * Phi_t
-    D_s = np.einsum("ni,np,nj->pij", Ws, descr_s[:, sub], Phi_s, optimize=True)
-    D_t = np.einsum("ni,np,nj->pij", Wt, descr_t[:, sub], Phi_t, optimize=True)
+    D_s = _multiplication_operators(Phi_s, mass_s, descr_s[:, sub])
+    D_t = _multiplication_operators(Phi_t, mass_t, descr_t[:, sub])
     if orientation == "none" or geometry_s is None or geometry_t is None:
         O_s = np.zeros((0, k_s, k_s))
         O_t = np.zeros((0, k_t, k_t))

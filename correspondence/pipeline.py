@@ -17,9 +17,10 @@ from correspondence.errors import InvalidOptionError
 from correspondence.fmap import FMapWeights, build_problem, solve_fmap
 from correspondence.laplacian import Spectrum, mesh_spectrum
 from correspondence.mesh import Mesh
-from correspondence.pointwise import fmap_to_pointwise
+from correspondence.pointwise import fmap_to_pointwise, voxel_sample
 from correspondence.refine import (
     REFINEMENTS,
+    Refined,
     bijective_zoomout,
     invert_nearest,
     spectral_icp,
@@ -48,7 +49,7 @@ class FMOptions:
     """Relative energy weights."""
     orientation: str = "preserving"
     """``"preserving"``, ``"reversing"`` or ``"none"``: the orientation term of Ren et al."""
-    refine: str = "zoomout"
+    refine: str = "bijective"
     """One of :data:`~correspondence.refine.REFINEMENTS`."""
     zoomout_step: int = 5
     """Basis increment per ZoomOut iteration."""
@@ -65,8 +66,11 @@ class FMOptions:
     """Lumped mass kind, see :func:`~correspondence.laplacian.lumped_mass`."""
     robust: bool | None = None
     """Force / forbid the tufted Laplacian (None: only for non-manifold meshes)."""
-    max_iter: int = 300
+    max_iter: int = 150
     """L-BFGS-B iteration cap."""
+    n_subsample: int = 1000
+    """Target vertices (farthest-point sample) used inside ZoomOut iterations and for ranking
+    symmetry candidates; 0 uses all of them."""
 
     def __post_init__(self) -> None:
         if self.refine not in REFINEMENTS:
@@ -100,15 +104,42 @@ def _unit_geometry(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
     return mesh.vertices / np.sqrt(mesh.area), mesh.faces
 
 
-def _refine(C: np.ndarray, src: Spectrum, tgt: Spectrum, opts: FMOptions, k_final: int):
+def _target_sample(target: Mesh, n: int, landmarks: np.ndarray | None) -> np.ndarray:
+    key = f"fps:{n}"
+    sample = target.cache.get(key)
+    if sample is None:
+        # Spread samples (voxel grid): a uniform random sample of the same size measured worse on
+        # the thin cable (mean error 0.015 -> 0.047 on one pair).
+        sample = voxel_sample(target.vertices, n)
+        target.cache[key] = sample
+    if landmarks is not None and len(landmarks):
+        sample = np.unique(np.concatenate([landmarks, sample]))
+    return sample
+
+
+def _refine(
+    C: np.ndarray,
+    src: Spectrum,
+    tgt: Spectrum,
+    opts: FMOptions,
+    k_final: int,
+    sub: np.ndarray | None,
+    src_sub: np.ndarray | None,
+) -> Refined:
     if opts.refine == "zoomout":
-        return zoomout(C, src, tgt, k_final=k_final, step=opts.zoomout_step)
+        return zoomout(C, src, tgt, k_final=k_final, step=opts.zoomout_step, target_subset=sub)
     if opts.refine == "bijective":
-        return bijective_zoomout(C, src, tgt, k_final=k_final, step=opts.zoomout_step)
+        return bijective_zoomout(
+            C,
+            src,
+            tgt,
+            k_final=k_final,
+            step=opts.zoomout_step,
+            target_subset=sub,
+            source_subset=src_sub,
+        )
     if opts.refine == "icp":
         return spectral_icp(C, src, tgt)
-    from correspondence.refine import Refined
-
     return Refined(C, fmap_to_pointwise(C, src.evecs, tgt.evecs), None)
 
 
@@ -162,10 +193,22 @@ def match_fm(source: Mesh, target: Mesh, opts: FMOptions) -> Correspondence:
     timer.lap("optimise")
     info: dict = {}
     k_final = min(opts.n_eig, src.evecs.shape[1], tgt.evecs.shape[1])
+    sub = None
+    if 0 < opts.n_subsample < target.n_vertices:
+        sub = _target_sample(target, opts.n_subsample, lt)
     if opts.symmetry != "off" and opts.n_flips > 0:
         candidates = sign_flip_candidates(C, src.evals, opts.n_flips)
+        probe_sub = sub if sub is not None else np.arange(target.n_vertices)
         probes = [
-            zoomout(c, src, tgt, k_final=min(opts.k_probe, k_final), step=opts.zoomout_step)
+            zoomout(
+                c,
+                src,
+                tgt,
+                k_final=min(opts.k_probe, k_final),
+                step=opts.zoomout_step,
+                target_subset=probe_sub,
+                full_result=False,
+            )
             for c in candidates
         ]
         best, scores = choose_candidate(
@@ -173,14 +216,18 @@ def match_fm(source: Mesh, target: Mesh, opts: FMOptions) -> Correspondence:
             source,
             target,
             criterion=opts.symmetry,
+            target_ids=probe_sub,
             landmarks=(ls, lt) if ls is not None and lt is not None else None,
-            descriptors=(d_s, d_t, tgt.mass),
+            descriptors=(d_s, d_t),
         )
         info["symmetry_scores"] = scores
         info["symmetry_choice"] = best
         C = probes[best].C_ts
         timer.lap("symmetry")
-    refined = _refine(C, src, tgt, opts, k_final)
+    src_sub = None
+    if 0 < opts.n_subsample < source.n_vertices:
+        src_sub = _target_sample(source, opts.n_subsample, ls)
+    refined = _refine(C, src, tgt, opts, k_final, sub, src_sub)
     timer.lap("refine")
     s2t = refined.source_to_target
     if s2t is None:

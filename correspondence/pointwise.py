@@ -10,9 +10,13 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 __all__ = [
+    "farthest_point_sampling",
     "fmap_to_pointwise",
     "nearest_neighbors",
     "pointwise_to_fmap",
+    "random_sample",
+    "subset_pointwise_to_fmap",
+    "voxel_sample",
 ]
 
 #: Rows of the query block in the GEMM nearest-neighbour search (block × n_database floats).
@@ -49,8 +53,61 @@ def nearest_neighbors(queries: np.ndarray, database: np.ndarray) -> np.ndarray:
     return out
 
 
+def farthest_point_sampling(points: np.ndarray, n_samples: int, *, start: int = 0) -> np.ndarray:
+    """``(n_samples,)`` indices of a greedy farthest-point sample of ``points (n, d)``."""
+    n = len(points)
+    n_samples = int(min(n_samples, n))
+    out = np.empty(n_samples, dtype=np.int64)
+    out[0] = start
+    dist = np.sum((points - points[start]) ** 2, axis=1)
+    for i in range(1, n_samples):
+        out[i] = int(dist.argmax())
+        np.minimum(dist, np.sum((points - points[out[i]]) ** 2, axis=1), out=dist)
+    return out
+
+
+def voxel_sample(points: np.ndarray, n_samples: int) -> np.ndarray:
+    """Roughly ``n_samples`` well-spread indices: the point nearest each occupied voxel's centre.
+
+    The voxel edge is chosen from the bounding box so about ``n_samples`` voxels are occupied
+    (one refinement step); the result is sorted and deterministic. Spread like farthest-point
+    sampling at O(n log n) cost.
+    """
+    n = len(points)
+    if n_samples >= n:
+        return np.arange(n)
+    lo = points.min(axis=0)
+    span = np.maximum(points.max(axis=0) - lo, 1e-12)
+    h = float(
+        np.sqrt(np.sum(span[0] * span[1] + span[1] * span[2] + span[0] * span[2]) / n_samples)
+    )
+    for _ in range(4):
+        cell = np.floor((points - lo) / h).astype(np.int64)
+        key = (cell[:, 0] * 1_000_003 + cell[:, 1]) * 1_000_033 + cell[:, 2]
+        _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+        ratio = len(counts) / n_samples
+        if 0.85 < ratio < 1.15:
+            break
+        h *= np.sqrt(ratio)  # occupied voxels of a surface scale like 1 / h²
+    centre = lo + (cell + 0.5) * h
+    d = np.sum((points - centre) ** 2, axis=1)
+    order = np.lexsort((d, inverse))
+    first = np.r_[True, inverse[order][1:] != inverse[order][:-1]]
+    return np.sort(order[first])
+
+
+def random_sample(n: int, n_samples: int, *, seed: int = 0) -> np.ndarray:
+    """``(n_samples,)`` sorted distinct indices in ``[0, n)`` drawn with a fixed seed."""
+    rng = np.random.default_rng(seed)
+    return np.sort(rng.choice(n, size=int(min(n_samples, n)), replace=False))
+
+
 def fmap_to_pointwise(
-    C_ts: np.ndarray, evecs_source: np.ndarray, evecs_target: np.ndarray
+    C_ts: np.ndarray,
+    evecs_source: np.ndarray,
+    evecs_target: np.ndarray,
+    *,
+    target_subset: np.ndarray | None = None,
 ) -> np.ndarray:
     """Point-to-point map recovered from a functional map by spectral nearest neighbours.
 
@@ -59,11 +116,15 @@ def fmap_to_pointwise(
         evecs_source: ``(n_s, >= k_s)`` source eigenfunctions.
         evecs_target: ``(n_t, >= k_t)`` target eigenfunctions.
 
+        target_subset: optional ``(q,)`` target vertices; only their matches are computed.
+
     Returns:
-        ``target_to_source (n_t,)``: row ``y`` of ``Φ_t C`` matched to the nearest row of ``Φ_s``.
+        ``target_to_source (n_t,)`` (or ``(q,)`` for a subset): row ``y`` of ``Φ_t C`` matched to
+        the nearest row of ``Φ_s``.
     """
     k_t, k_s = C_ts.shape
-    return nearest_neighbors(evecs_target[:, :k_t] @ C_ts, evecs_source[:, :k_s])
+    rows = evecs_target[:, :k_t] if target_subset is None else evecs_target[target_subset, :k_t]
+    return nearest_neighbors(rows @ C_ts, evecs_source[:, :k_s])
 
 
 def pointwise_to_fmap(
@@ -89,3 +150,25 @@ def pointwise_to_fmap(
     """
     pulled = evecs_source[target_to_source, :k_source]
     return evecs_target[:, :k_target].T @ (mass_target[:, None] * pulled)
+
+
+def subset_pointwise_to_fmap(
+    subset_to_source: np.ndarray,
+    target_subset: np.ndarray,
+    evecs_source: np.ndarray,
+    evecs_target: np.ndarray,
+    mass_target: np.ndarray,
+    k_source: int,
+    k_target: int,
+) -> np.ndarray:
+    """``C_ts`` fitted by weighted least squares on a subset of target vertices.
+
+    Solves ``min_C Σ_{y∈S} m_y ‖Φ_t(y) C − Φ_s(T(y))‖²``, the projection of the map in the inner
+    product the subset induces (for the full set it equals :func:`pointwise_to_fmap`).
+    """
+    w = mass_target[target_subset][:, None]
+    basis = evecs_target[target_subset, :k_target]
+    weighted = w * basis
+    gram = weighted.T @ basis  # (k_t, k_t), well conditioned for a sample ≫ k_t
+    rhs = weighted.T @ evecs_source[subset_to_source, :k_source]
+    return np.linalg.solve(gram, rhs)

@@ -79,14 +79,24 @@ def kabsch(
 
 
 def rigid_residual(
-    source: Mesh, target: Mesh, target_to_source: np.ndarray, mass_t: np.ndarray | None = None
+    source: Mesh,
+    target: Mesh,
+    target_to_source: np.ndarray,
+    *,
+    target_ids: np.ndarray | None = None,
 ) -> float:
-    """RMS residual of the best rigid fit of matched source points onto the target, / √area."""
+    """RMS residual of the best rigid fit of matched source points onto the target, / √area.
+
+    Args:
+        source: source mesh.
+        target: target mesh.
+        target_to_source: ``(q,)`` matches of the target vertices ``target_ids``.
+        target_ids: ``(q,)`` target vertices (default all).
+    """
     P = source.vertices[target_to_source]
-    Q = target.vertices
-    w = np.ones(len(Q)) if mass_t is None else mass_t
-    R, t = kabsch(P, Q, w)
-    res = np.sum(w * np.sum((P @ R.T + t - Q) ** 2, axis=1)) / np.sum(w)
+    Q = target.vertices if target_ids is None else target.vertices[target_ids]
+    R, t = kabsch(P, Q)
+    res = np.mean(np.sum((P @ R.T + t - Q) ** 2, axis=1))
     return float(np.sqrt(res) / np.sqrt(target.area))
 
 
@@ -96,18 +106,21 @@ def choose_candidate(
     target: Mesh,
     *,
     criterion: str = "extrinsic",
+    target_ids: np.ndarray | None = None,
     landmarks: tuple[np.ndarray, np.ndarray] | None = None,
-    descriptors: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    descriptors: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[int, list[float]]:
     """Index of the best candidate point map and every candidate's score (lower is better).
 
     Args:
-        target_to_source: candidate maps, each ``(n_t,)``.
+        target_to_source: candidate maps, each ``(q,)`` for the target vertices ``target_ids``.
         source: source mesh.
         target: target mesh.
         criterion: one of :data:`SYMMETRY_CRITERIA` except ``"off"``.
-        landmarks: ``(source_ids, target_ids)`` for ``"landmarks"``.
-        descriptors: ``(descr_s (n_s, p), descr_t (n_t, p), mass_t (n_t,))`` for ``"energy"``.
+        target_ids: ``(q,)`` target vertices the candidates cover (default all).
+        landmarks: ``(source_ids, target_ids)`` for ``"landmarks"``; the target landmarks must
+            be among ``target_ids``.
+        descriptors: ``(descr_s (n_s, p), descr_t (n_t, p))`` for ``"energy"``.
     """
     if criterion not in SYMMETRY_CRITERIA or criterion == "off":
         raise InvalidOptionError(
@@ -117,17 +130,20 @@ def choose_candidate(
         criterion = "extrinsic"
     if criterion == "energy" and descriptors is None:
         criterion = "extrinsic"
+    ids = np.arange(target.n_vertices) if target_ids is None else np.asarray(target_ids)
     scores: list[float] = []
     for t2s in target_to_source:
         if criterion == "extrinsic":
-            scores.append(rigid_residual(source, target, t2s))
+            scores.append(rigid_residual(source, target, t2s, target_ids=ids))
         elif criterion == "landmarks":
             assert landmarks is not None
             ls, lt = landmarks
-            d = np.linalg.norm(source.vertices[t2s[lt]] - source.vertices[ls], axis=1)
+            where = {int(v): i for i, v in enumerate(ids)}
+            rows = np.array([where[int(v)] for v in lt], dtype=np.int64)
+            d = np.linalg.norm(source.vertices[t2s[rows]] - source.vertices[ls], axis=1)
             scores.append(float(d.mean() / np.sqrt(source.area)))
         else:
             assert descriptors is not None
-            ds, dt, mt = descriptors
-            scores.append(float(np.sum(mt[:, None] * (ds[t2s] - dt) ** 2)))
+            ds, dt = descriptors
+            scores.append(float(np.mean(np.sum((ds[t2s] - dt[ids]) ** 2, axis=1))))
     return int(np.argmin(scores)), scores
