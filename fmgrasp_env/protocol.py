@@ -29,6 +29,7 @@ All motions run on the actuators (see :mod:`fmgrasp_env.robot`); nothing is tele
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -219,6 +220,7 @@ class SlipMonitor:
         self.max_translation = 0.0
         self.max_rotation = 0.0
         self._lost = np.zeros(2)
+        self._since_contacts = 0.0
         self._last_t = 0.0
         self.reason = ""
 
@@ -249,8 +251,11 @@ class SlipMonitor:
         rot = float(np.arccos(min(1.0, max(-1.0, cos))))
         self.max_translation = max(self.max_translation, tr)
         self.max_rotation = max(self.max_rotation, rot)
-        counts = pad_contact_counts(self.scene)
-        self._lost = np.where(counts > 0, 0.0, self._lost + dt)
+        self._since_contacts += dt
+        if self._since_contacts >= 0.5 * c.contact_loss_time or self._lost.any():
+            counts = pad_contact_counts(self.scene)
+            self._lost = np.where(counts > 0, 0.0, self._lost + self._since_contacts)
+            self._since_contacts = 0.0
         if tr > c.max_translation:
             self.reason = f"object slid {tr * 100:.1f} cm in the gripper"
         elif rot > c.max_rotation:
@@ -287,14 +292,19 @@ def _downward_with_yaw(R_world_tool: np.ndarray) -> np.ndarray:
     return np.column_stack([x, np.cross(z, x), z])
 
 
-def _shake_poses(T_top: np.ndarray, p: ProtocolParams, dt: float) -> np.ndarray:
-    """Vertical sinusoid starting at rest at its top: z = c + A cos(ωt), ``shake_cycles`` periods."""
+def _shake_poses(T_top: np.ndarray, p: ProtocolParams, dt: float) -> tuple[np.ndarray, float]:
+    """Vertical sinusoid starting at rest at its top: z = c + A cos(ωt), ``shake_cycles`` periods.
+
+    Returns the poses ``(k, 4, 4)`` and their spacing (``dt`` adjusted to divide the period), s.
+    """
     A = p.shake_amplitude
     w = np.sqrt(p.shake_peak_acceleration / A)
-    t = np.arange(0.0, p.shake_cycles * 2 * np.pi / w + 1e-9, dt)
+    period = 2 * np.pi / w
+    n = max(8, round(period / dt))
+    t = np.linspace(0.0, p.shake_cycles * period, p.shake_cycles * n + 1)
     poses = np.repeat(T_top[None], len(t), axis=0)
     poses[:, 2, 3] = T_top[2, 3] - A + A * np.cos(w * t)
-    return poses
+    return poses, period / n
 
 
 def run_trial(
@@ -443,9 +453,11 @@ def run_trial(
         if not r.completed:
             return r
         mon.restart_clock()
-        poses = _shake_poses(T_top, params, 0.02)
-        path = robot.cartesian_path(poses, q0=q_top, max_error=0.01)
-        return robot.follow(path, 0.02, tick(mon))
+        # The path is periodic: solve one cycle and repeat it.
+        poses, dt = _shake_poses(T_top, dataclasses.replace(params, shake_cycles=1), 0.02)
+        cycle = robot.cartesian_path(poses, q0=q_top, max_error=0.01)
+        path = np.concatenate([cycle] + [cycle[1:]] * (params.shake_cycles - 1))
+        return robot.follow(path, dt, tick(mon))
 
     fail = run("shake", shake)
     if fail:

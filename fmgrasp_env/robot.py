@@ -110,6 +110,13 @@ def ik_model() -> mujoco.MjModel:
     return _ik_spec().compile()
 
 
+def _as_slice(ids: np.ndarray) -> slice | np.ndarray:
+    ids = np.asarray(ids)
+    if len(ids) and np.all(np.diff(ids) == 1):
+        return slice(int(ids[0]), int(ids[-1]) + 1)
+    return ids
+
+
 def quintic(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Minimum-jerk time scaling: value and derivative (per unit of s) at ``s`` in [0, 1]."""
     s = np.clip(s, 0.0, 1.0)
@@ -159,6 +166,10 @@ class Robot:
         self._upper = m.jnt_range[:7, 1]
         self._last_q = np.array(HOME_Q)
         self._fromto = np.zeros(6)
+        # Basic slices instead of index arrays where the ids are contiguous (cheaper per tick).
+        self._pos_idx = _as_slice(scene.pos_actuators)
+        self._vel_idx = _as_slice(scene.vel_actuators)
+        self._q_idx = _as_slice(scene.arm_qpos)
 
     # ------------------------------------------------------------------ IK
     def ik(
@@ -267,13 +278,14 @@ class Robot:
         m, d = sc.model, sc.data
         n = max(1, int(np.ceil(duration / self.control_period - 1e-9)))
         worst = 0.0
+        pos, vel, qs = self._pos_idx, self._vel_idx, self._q_idx
         for k in range(1, n + 1):
             t = min(k * self.control_period, duration)
             q_ref, qd_ref = refs(t)
-            d.ctrl[sc.pos_actuators] = q_ref
-            d.ctrl[sc.vel_actuators] = qd_ref
+            d.ctrl[pos] = q_ref
+            d.ctrl[vel] = qd_ref
             mujoco.mj_step(m, d, nstep=self.nsub)
-            worst = max(worst, float(np.max(np.abs(q_ref - d.qpos[sc.arm_qpos]))))
+            worst = max(worst, float(np.abs(q_ref - d.qpos[qs]).max()))
             if on_tick is not None and not on_tick(k * self.control_period):
                 return MotionResult(False, k * self.control_period, worst)
         return MotionResult(True, n * self.control_period, worst)
