@@ -9,6 +9,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from correspondence._blas import single_thread_blas
 from correspondence.errors import InvalidOptionError
 from correspondence.mesh import Mesh
 
@@ -95,6 +96,7 @@ def match(source: Mesh, target: Mesh, method: str = "fm", **opts: Any) -> Corres
     else:
         raise InvalidOptionError(f"unknown method {method!r}; valid: {', '.join(METHODS)}")
     t0 = time.perf_counter()
-    res = runner(source, target, options)
+    with single_thread_blas():
+        res = runner(source, target, options)
     res.timings["total"] = time.perf_counter() - t0
     return res

@@ -7,13 +7,13 @@ computed on the mesh scaled to unit area, so eigenvalues are scale-free.
 
 from __future__ import annotations
 
-import contextlib
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
+from correspondence._blas import single_thread_blas
 from correspondence.errors import DegenerateMeshError, InvalidOptionError
 from correspondence.mesh import Mesh, _edge_face_counts
 
@@ -149,14 +149,6 @@ def robust_operators(
     return sp.csr_matrix(W), np.asarray(M.diagonal()).ravel()
 
 
-def _single_thread_blas() -> Any:
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # pragma: no cover - threadpoolctl ships with scikit-learn
-        return contextlib.nullcontext()
-    return threadpool_limits(1, user_api="blas")
-
-
 def compute_spectrum(
     stiffness: sp.spmatrix, mass: np.ndarray, k: int, *, robust: bool = False
 ) -> Spectrum:
@@ -180,7 +172,7 @@ def compute_spectrum(
     v0 = np.random.default_rng(0).standard_normal(n)  # fixed start: deterministic output
     # ARPACK issues many tiny BLAS calls; threaded BLAS only adds contention (measured 5-10x
     # slower on 2 shared cores), so the solve runs single-threaded.
-    with _single_thread_blas():
+    with single_thread_blas():
         evals, evecs = sla.eigsh(W, k=k, M=M, sigma=sigma, OPinv=op, which="LM", v0=v0, tol=1e-9)
     order = np.argsort(evals)
     evals, evecs = evals[order], evecs[:, order]

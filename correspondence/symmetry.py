@@ -14,10 +14,12 @@ maps and score badly).
 
 Criteria (``FMOptions.symmetry``):
 
-* ``"extrinsic"`` (default): a weak extrinsic prior — the candidate whose matched source
-  positions are best explained by one rigid motion of the target, i.e. the smallest residual of
-  the area-weighted Kabsch fit ``min_{R,t} Σ_y m_y ‖R x_T(y) + t − y‖²``. Deformations of a
-  grasped object move it far less than a flip does, and the prior ignores where either mesh sits.
+* ``"extrinsic"`` (default): a weak extrinsic prior — both meshes are given in one world frame
+  (``CONVENTIONS.md``: the robot base frame) and a deformation moves surface points less than a
+  symmetry flip does, so the candidate with the smallest RMS displacement ``‖x_T(y) − y‖`` wins.
+  No rigid alignment is fitted on purpose: a self-symmetry of the source that is also rigid (a
+  straight tube turned end over end) leaves every aligned residual unchanged, so an aligned
+  criterion could never see it.
 * ``"landmarks"``: the smallest mean source distance between the images of the caller's target
   landmarks and their source partners (falls back to ``"extrinsic"`` without landmarks).
 * ``"energy"``: the smallest descriptor residual of the point map; intrinsic only, so it cannot
@@ -37,6 +39,7 @@ from correspondence.mesh import Mesh
 __all__ = [
     "SYMMETRY_CRITERIA",
     "choose_candidate",
+    "displacement",
     "kabsch",
     "rigid_residual",
     "sign_flip_candidates",
@@ -100,6 +103,26 @@ def rigid_residual(
     return float(np.sqrt(res) / np.sqrt(target.area))
 
 
+def displacement(
+    source: Mesh,
+    target: Mesh,
+    target_to_source: np.ndarray,
+    *,
+    target_ids: np.ndarray | None = None,
+) -> float:
+    """RMS distance between matched source and target positions (same frame), / √area.
+
+    Args:
+        source: source mesh.
+        target: target mesh.
+        target_to_source: ``(q,)`` matches of the target vertices ``target_ids``.
+        target_ids: ``(q,)`` target vertices (default all).
+    """
+    Q = target.vertices if target_ids is None else target.vertices[target_ids]
+    d2 = np.sum((source.vertices[target_to_source] - Q) ** 2, axis=1)
+    return float(np.sqrt(np.mean(d2)) / np.sqrt(target.area))
+
+
 def choose_candidate(
     target_to_source: list[np.ndarray],
     source: Mesh,
@@ -134,7 +157,7 @@ def choose_candidate(
     scores: list[float] = []
     for t2s in target_to_source:
         if criterion == "extrinsic":
-            scores.append(rigid_residual(source, target, t2s, target_ids=ids))
+            scores.append(displacement(source, target, t2s, target_ids=ids))
         elif criterion == "landmarks":
             assert landmarks is not None
             ls, lt = landmarks

@@ -1,0 +1,221 @@
+"""Mathematical invariants of the correspondence core: operators, spectra, descriptors, energy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+import correspondence as cr
+from correspondence.descriptors import normalize_descriptors
+from correspondence.fmap import (
+    FMapWeights,
+    _coefficients,
+    _face_gradients,
+    build_problem,
+    fmap_energy,
+)
+from correspondence.metrics import bijectivity, coverage, geodesic_error, region_iou
+from correspondence.pointwise import nearest_neighbors, pointwise_to_fmap, voxel_sample
+
+
+def _bumpy_capsule(count: int = 24) -> cr.Mesh:
+    """A capsule with asymmetric bumps: no intrinsic symmetry, simple spectrum."""
+    tm = trimesh.creation.capsule(height=2.0, radius=0.3, count=[count, count])
+    v = tm.vertices.copy()
+    normals = tm.vertex_normals
+    for c, h in [((0.3, 0, 0.6), 0.15), ((0, 0.3, -0.4), 0.1), ((-0.3, 0, 0.0), 0.12)]:
+        d = np.linalg.norm(v - np.array(c), axis=1)
+        v += normals * (h * np.exp(-((d / 0.25) ** 2)))[:, None]
+    return cr.Mesh(v, tm.faces, "bumpy")
+
+
+@pytest.fixture(scope="module")
+def bumpy() -> cr.Mesh:
+    return _bumpy_capsule()
+
+
+@pytest.fixture(scope="module")
+def sphere() -> cr.Mesh:
+    tm = trimesh.creation.icosphere(subdivisions=3, radius=0.5)
+    # A tiny radial jitter splits the exact icosahedral multiplicities, which single-vector
+    # Lanczos may otherwise resolve incompletely.
+    radial = 1.0 + 1e-3 * np.random.default_rng(0).standard_normal(len(tm.vertices))
+    return cr.Mesh(tm.vertices * radial[:, None], tm.faces, "sphere")
+
+
+def _random_rotation(rng: np.random.Generator) -> np.ndarray:
+    q, r = np.linalg.qr(rng.standard_normal((3, 3)))
+    q *= np.sign(np.diag(r))
+    if np.linalg.det(q) < 0:
+        q[:, 0] *= -1
+    return q
+
+
+def test_stiffness_annihilates_constants_and_is_symmetric_psd(bumpy: cr.Mesh) -> None:
+    W = cr.cotangent_stiffness(bumpy.vertices, bumpy.faces)
+    ones = np.ones(bumpy.n_vertices)
+    assert np.abs(W @ ones).max() < 1e-10
+    assert abs(W - W.T).max() < 1e-12
+    x = np.random.default_rng(0).standard_normal(bumpy.n_vertices)
+    assert x @ (W @ x) > 0
+    # Dirichlet energy of a linear function equals |a|² · area on a closed surface? No: on a
+    # surface it is ∫|∇_S f|² = Σ_faces A_f |P_f a|², which the cotangent formula reproduces.
+    a = np.array([0.2, -0.5, 0.7])
+    f = bumpy.vertices @ a
+    grad, unit, area = _face_gradients(bumpy.vertices, bumpy.faces, f[:, None])
+    projected = a[None, :] - (unit @ a)[:, None] * unit
+    assert np.abs(grad[:, :, 0] - projected).max() < 1e-10
+    assert f @ (W @ f) == pytest.approx(np.sum(area * np.sum(projected**2, axis=1)), rel=1e-10)
+
+
+@pytest.mark.parametrize("kind", ["voronoi", "barycentric"])
+def test_mass_sums_to_area_and_is_positive(bumpy: cr.Mesh, kind: str) -> None:
+    mass = cr.lumped_mass(bumpy.vertices, bumpy.faces, kind)
+    assert mass.sum() == pytest.approx(bumpy.area, rel=1e-12)
+    assert (mass > 0).all()
+
+
+def test_unknown_mass_kind_lists_choices(bumpy: cr.Mesh) -> None:
+    with pytest.raises(cr.InvalidOptionError, match="voronoi"):
+        cr.lumped_mass(bumpy.vertices, bumpy.faces, "cotan")
+
+
+def test_eigenvectors_are_mass_orthonormal_and_sphere_spectrum_is_right(sphere: cr.Mesh) -> None:
+    spec = cr.mesh_spectrum(sphere, 16)
+    gram = spec.evecs.T @ (spec.mass[:, None] * spec.evecs)
+    assert np.abs(gram - np.eye(16)).max() < 1e-8
+    assert spec.mass.sum() == pytest.approx(1.0)
+    assert abs(spec.evals[0]) < 1e-8
+    # Unit-area sphere: λ_l = l(l+1) · 4π / area(=1), multiplicities 1, 3, 5, 7.
+    expected = np.repeat([0, 2, 6, 12], [1, 3, 5, 7]) * 4 * np.pi
+    assert np.allclose(spec.evals[1:], expected[1:], rtol=0.04)
+    # Residual of the generalised problem W φ = λ M φ.
+    resid = spec.stiffness @ spec.evecs - spec.mass[:, None] * spec.evecs * spec.evals
+    assert np.abs(resid).max() < 1e-6 * spec.evals.max()
+
+
+def test_spectrum_is_cached_per_mesh(bumpy: cr.Mesh) -> None:
+    a = cr.mesh_spectrum(bumpy, 30)
+    b = cr.mesh_spectrum(bumpy, 20)  # a prefix of the cached one, not a recomputation
+    assert np.array_equal(a.evecs[:, :20], b.evecs)
+    assert any(k.startswith("spectrum") for k in bumpy.cache)
+
+
+def test_wks_and_hks_invariant_to_rigid_motion_and_vertex_order(bumpy: cr.Mesh) -> None:
+    rng = np.random.default_rng(3)
+    perm = rng.permutation(bumpy.n_vertices)
+    R = _random_rotation(rng)
+    moved = bumpy.copy_with(bumpy.vertices @ R.T + rng.standard_normal(3)).permuted(perm)
+    s0, s1 = cr.mesh_spectrum(bumpy, 40), cr.mesh_spectrum(moved, 40)
+    w0, w1 = cr.wks(s0.evals, s0.evecs, 50), cr.wks(s1.evals, s1.evecs, 50)
+    assert np.abs(w1 - w0[perm]).max() < 1e-6 * np.abs(w0).max()
+    h0, h1 = cr.hks(s0.evals, s0.evecs, 16), cr.hks(s1.evals, s1.evecs, 16)
+    assert np.abs(h1 - h0[perm]).max() < 1e-6 * np.abs(h0).max()
+    # And they discriminate: two far-apart vertices have different signatures.
+    assert np.linalg.norm(w0[0] - w0[len(w0) // 2]) > 1e-3 * np.linalg.norm(w0[0])
+
+
+def test_energy_gradient_matches_finite_differences(bumpy: cr.Mesh) -> None:
+    rng = np.random.default_rng(0)
+    target = bumpy.copy_with(bumpy.vertices * np.array([1.0, 1.1, 0.95]))
+    ss, st = cr.mesh_spectrum(bumpy, 12), cr.mesh_spectrum(target, 12)
+    ds = normalize_descriptors(cr.wks(ss.evals, ss.evecs, 10), ss.mass)
+    dt = normalize_descriptors(cr.wks(st.evals, st.evecs, 10), st.mass)
+    unit_s = (bumpy.vertices / np.sqrt(bumpy.area), bumpy.faces)
+    unit_t = (target.vertices / np.sqrt(target.area), target.faces)
+    problem = build_problem(
+        evals_s=ss.evals,
+        evecs_s=ss.evecs,
+        mass_s=ss.mass,
+        evals_t=st.evals,
+        evecs_t=st.evecs,
+        mass_t=st.mass,
+        descr_s=ds,
+        descr_t=dt,
+        k_s=8,
+        k_t=7,
+        op_step=3,
+        geometry_s=unit_s,
+        geometry_t=unit_t,
+    )
+    coef = _coefficients(problem, FMapWeights())
+    C = rng.standard_normal((7, 8)) * 0.3
+    e0, g = fmap_energy(C, problem, coef)
+    num = np.zeros_like(C)
+    h = 1e-6
+    for i in range(7):
+        for j in range(8):
+            d = np.zeros_like(C)
+            d[i, j] = h
+            num[i, j] = (
+                fmap_energy(C + d, problem, coef)[0] - fmap_energy(C - d, problem, coef)[0]
+            ) / (2 * h)
+    assert np.abs(num - g).max() < 1e-5 * max(1.0, np.abs(g).max())
+    assert e0 > 0
+
+
+def test_orientation_term_separates_a_reflection_from_the_identity(bumpy: cr.Mesh) -> None:
+    """The mirrored copy matched by the identity map has a reversed orientation."""
+    mirrored = cr.Mesh(bumpy.vertices * np.array([-1.0, 1.0, 1.0]), bumpy.faces[:, ::-1])
+    ss, st = cr.mesh_spectrum(bumpy, 15), cr.mesh_spectrum(mirrored, 15)
+    ds = normalize_descriptors(cr.wks(ss.evals, ss.evecs, 20), ss.mass)
+    dt = normalize_descriptors(cr.wks(st.evals, st.evecs, 20), st.mass)
+    C = pointwise_to_fmap(np.arange(bumpy.n_vertices), ss.evecs, st.evecs, st.mass, 15, 15)
+    energies = {}
+    for orientation in ("preserving", "reversing"):
+        problem = build_problem(
+            evals_s=ss.evals,
+            evecs_s=ss.evecs,
+            mass_s=ss.mass,
+            evals_t=st.evals,
+            evecs_t=st.evecs,
+            mass_t=st.mass,
+            descr_s=ds,
+            descr_t=dt,
+            k_s=15,
+            k_t=15,
+            op_step=4,
+            orientation=orientation,
+            geometry_s=(bumpy.vertices, bumpy.faces),
+            geometry_t=(mirrored.vertices, mirrored.faces),
+        )
+        resid = C[None] @ problem.O_s - problem.O_t @ C[None]
+        energies[orientation] = float(np.sum(resid**2) / np.sum(problem.O_s**2))
+    assert energies["reversing"] < 1e-3
+    assert energies["preserving"] > 1.0
+
+
+def test_nearest_neighbors_gemm_matches_brute_force() -> None:
+    rng = np.random.default_rng(0)
+    db = rng.standard_normal((2500, 20))
+    q = rng.standard_normal((1300, 20))
+    brute = np.argmin(((q[:, None, :] - db[None]) ** 2).sum(-1), axis=1)
+    got = nearest_neighbors(q, db)
+    assert (got == brute).mean() > 0.999  # float32 may swap exact near-ties
+    low = nearest_neighbors(q[:, :3], db[:, :3])
+    assert np.array_equal(low, np.argmin(((q[:, None, :3] - db[None, :, :3]) ** 2).sum(-1), 1))
+
+
+def test_voxel_sample_is_spread_and_deterministic(bumpy: cr.Mesh) -> None:
+    a = voxel_sample(bumpy.vertices, 300)
+    assert np.array_equal(a, voxel_sample(bumpy.vertices, 300))
+    assert 200 < len(a) < 400 and len(np.unique(a)) == len(a)
+    # Every vertex has a sample within a few voxel edges.
+    d = np.linalg.norm(bumpy.vertices[:, None] - bumpy.vertices[a][None], axis=2).min(1)
+    assert d.max() < 3 * np.sqrt(bumpy.area / 300)
+
+
+def test_metrics_on_exact_and_wrong_maps(bumpy: cr.Mesh) -> None:
+    n = bumpy.n_vertices
+    ident = np.arange(n)
+    assert geodesic_error(bumpy, ident, ident) == 0.0
+    shifted = np.roll(ident, 1)
+    err = geodesic_error(bumpy, shifted, ident)
+    assert 0 < err < 0.2
+    region = np.flatnonzero(bumpy.vertices[:, 2] > 0.5)
+    assert region_iou(ident, region, region) == 1.0
+    flipped = nearest_neighbors(bumpy.vertices * [1, 1, -1], bumpy.vertices)
+    assert region_iou(flipped, region, region) < 0.1
+    assert coverage(ident, n) == 1.0 and coverage(np.zeros(n, int), n) == 1 / n
+    assert bijectivity(ident, ident) == 1.0
