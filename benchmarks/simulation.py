@@ -210,7 +210,9 @@ def main() -> None:
         from fmgrasp_env import dataset
 
         for fam in dataset.FAMILIES:
-            objects.append((f"dataset {fam} c1", dataset.load_object(fam, 1), None))
+            obj = dataset.load_object(fam, 1)
+            if obj.hull_paths:  # skipped while the dataset is being rebuilt
+                objects.append((f"dataset {fam} c1", obj, None))
     except Exception as exc:  # dataset assets not built: report and go on
         print(f"dataset objects skipped: {exc}")
 

@@ -455,7 +455,7 @@ def run_trial(
         mon.restart_clock()
         # The path is periodic: solve one cycle and repeat it.
         poses, dt = _shake_poses(T_top, dataclasses.replace(params, shake_cycles=1), 0.02)
-        cycle = robot.cartesian_path(poses, q0=q_top, max_error=0.01)
+        cycle = robot.cartesian_path(poses, q0=q_top, max_error=0.01, exact_end=False)
         path = np.concatenate([cycle] + [cycle[1:]] * (params.shake_cycles - 1))
         return robot.follow(path, dt, tick(mon))
 

@@ -50,7 +50,8 @@ class IKParams:
             joint's change per iteration to ``v_max * dt``.
         damping: Levenberg-Marquardt damping of the QP.
         posture_cost: weight pulling the redundant elbow toward the seed.
-        table_clearance: minimum distance kept between robot geoms and the table, m.
+        table_clearance: minimum distance kept between robot geoms and the table, m; below the
+            planner's 3 mm box clearance so that its grasps are not rejected here.
     """
 
     position_tolerance: float = 1e-3
@@ -59,7 +60,7 @@ class IKParams:
     dt: float = 0.5
     damping: float = 1e-3
     posture_cost: float = 1e-2
-    table_clearance: float = 0.005
+    table_clearance: float = 0.002
 
 
 class IKResult(NamedTuple):
@@ -238,7 +239,7 @@ class Robot:
                 break
             # Stalled (at a limit, the table or the workspace boundary): stop early.
             history.append(float(np.linalg.norm(err)))
-            if it >= 6 and history[-1] > 0.98 * history[-5]:
+            if it >= 8 and history[-1] > 0.98 * history[-5]:
                 break
         q = cfg.q.copy()
         pos_err, rot_err = float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
@@ -338,13 +339,14 @@ class Robot:
 
     def cartesian_path(
         self, poses: np.ndarray, q0: np.ndarray | None = None, check_speed: float | None = None,
-        dt: float = 0.0, max_error: float | None = None,
+        dt: float = 0.0, max_error: float | None = None, exact_end: bool = True,
     ) -> np.ndarray:  # fmt: skip
         """IK along a sequence of TCP poses ``(k, 4, 4)``, each warm-started from the last.
 
         ``max_error`` (m) accepts waypoints that stop within that distance of their pose (still
         within limits and collision free) — for test excitations such as the shake, where a few
-        millimetres off the ideal sinusoid do not matter.
+        millimetres off the ideal sinusoid do not matter. With ``exact_end`` the last pose must
+        still converge to the IK tolerances (other seeds are tried for it).
 
         Returns:
             ``(k, 7)`` joint path.
@@ -356,10 +358,15 @@ class Robot:
         sc = self.scene
         q = sc.data.ctrl[sc.pos_actuators].copy() if q0 is None else np.asarray(q0, float)
         out = []
-        for T in poses:
+        last = len(poses) - 1
+        for i, T in enumerate(poses):
             res = self.ik(T, q, seeds=1)
+            end = exact_end and i == last
+            if end and not res.converged:  # the end pose must be exact: try other seeds
+                res = self.ik(T, q, seeds=3)
             close_enough = (
                 max_error is not None
+                and not end
                 and res.position_error < max_error
                 and res.orientation_error < 10 * self.params.orientation_tolerance
                 and res.within_limits
@@ -392,11 +399,14 @@ class Robot:
     ) -> MotionResult:
         """Straight-line TCP move to ``T_target`` at peak ``speed`` m/s (orientation slerped).
 
+        Intermediate waypoints may miss the line by up to 2 mm (near the table the collision
+        limit slows IK convergence); the end pose is reached within the IK tolerances.
+
         Raises:
             UnreachableGraspError: if some pose on the line has no IK solution.
         """
         poses, dt = line_poses(self.tcp_reference(), T_target, speed, waypoint_dt)
-        path = self.cartesian_path(poses)
+        path = self.cartesian_path(poses, max_error=0.002)
         return self.follow(path, dt, on_tick)
 
     def tcp_reference(self) -> np.ndarray:

@@ -159,7 +159,9 @@ class SceneOptions:
 
     Attributes:
         timestep: s. 2 ms keeps the shake stable and the pad force within 1 % (benchmarks).
-        impratio: frictional-to-normal impedance ratio; high values stop slow creep in the grasp.
+        impratio: frictional-to-normal impedance ratio. At 10, a 0.25 kg pliers held by its
+            handle turned in the grasp at a steady 5.6°/s (soft-friction creep under a 0.2 N m
+            load far below the friction limit) and failed the lift; 100 holds it.
         table_friction: sliding friction of the table top.
         camera: wrist camera intrinsics.
         grip_force: default commanded grip force, N.
@@ -167,7 +169,7 @@ class SceneOptions:
     """
 
     timestep: float = 0.002
-    impratio: float = 10.0
+    impratio: float = 100.0
     table_friction: float = 0.6
     camera: CameraIntrinsics = field(default_factory=CameraIntrinsics)
     grip_force: float = 50.0
