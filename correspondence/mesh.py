@@ -106,9 +106,7 @@ def validate_mesh(
             f"mesh is not watertight: {int((counts == 1).sum())} boundary edges"
         )
     if require_connected:
-        adj = sp.coo_matrix(
-            (np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n)
-        ).tocsr()
+        adj = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n)).tocsr()
         n_comp, _ = connected_components(adj, directed=False)
         if n_comp != 1:
             raise DisconnectedMeshError(
@@ -167,11 +165,11 @@ class Mesh:
     # -- basic geometry -----------------------------------------------------------------
     @property
     def n_vertices(self) -> int:
-        return int(len(self.vertices))
+        return len(self.vertices)
 
     @property
     def n_faces(self) -> int:
-        return int(len(self.faces))
+        return len(self.faces)
 
     @property
     def face_areas(self) -> np.ndarray:
@@ -248,6 +246,9 @@ class Mesh:
             loaded = trimesh.load(path, process=False, force="mesh")
         except Exception as exc:  # trimesh raises many types on corrupt files
             raise MeshLoadError(f"cannot read mesh {path}: {type(exc).__name__}: {exc}") from None
+        if ext == ".stl" and hasattr(loaded, "merge_vertices"):
+            # STL stores three private vertices per triangle: weld them (in file order).
+            loaded.merge_vertices(merge_tex=True, merge_norm=True)
         vertices = np.asarray(getattr(loaded, "vertices", np.zeros((0, 3))), dtype=np.float64)
         faces = np.asarray(getattr(loaded, "faces", np.zeros((0, 3))), dtype=np.int64)
         if len(vertices) == 0 or len(faces) == 0:
@@ -265,7 +266,9 @@ class Mesh:
         if ext == ".obj":
             # Our own writer: fixed float format, so regenerated files are byte-identical.
             with open(path, "w", encoding="ascii") as fh:
-                fh.write(f"# {self.name or 'mesh'}: {self.n_vertices} vertices, {self.n_faces} faces\n")
+                fh.write(
+                    f"# {self.name or 'mesh'}: {self.n_vertices} vertices, {self.n_faces} faces\n"
+                )
                 np.savetxt(fh, self.vertices, fmt="v %.7f %.7f %.7f")
                 np.savetxt(fh, self.faces + 1, fmt="f %d %d %d")
             return

@@ -1,1 +1,75 @@
-"""fmgrasp_env."""
+"""fmgrasp_env: grasp transfer onto deformed objects, a MuJoCo / Gymnasium benchmark suite.
+
+Importing the package is cheap: MuJoCo, open3d and the simulator load only when a feature that
+needs them is used.
+"""
+
+from fmgrasp_env.dataset import (
+    CONFIGS,
+    FAMILIES,
+    ObjectConfig,
+    load_object,
+    sample_configuration,
+)
+from fmgrasp_env.errors import (
+    DatasetError,
+    EmptyRegionError,
+    FMGraspError,
+    ModelNotFoundError,
+    PlannerError,
+    RegionError,
+    SceneError,
+    UnknownObjectError,
+    UnreachableGraspError,
+)
+from fmgrasp_env.gripper import PG70, GripperGeometry
+from fmgrasp_env.paths import model_path, models_dir
+
+__version__ = "0.1.0"
+
+#: Registered environment ids (``gym.make(id)`` after ``import fmgrasp_env``).
+ENV_IDS = (
+    "FMGrasp-v0",
+    "FMGrasp-Cable-v0",
+    "FMGrasp-Teddy-v0",
+    "FMGrasp-Pipe-v0",
+    "FMGrasp-Pliers-v0",
+)
+
+
+def _register_envs() -> None:
+    from gymnasium.envs.registration import register, registry
+
+    entry = "fmgrasp_env.env:FMGraspEnv"  # a string: nothing heavy loads until gym.make
+    for env_id in ENV_IDS:
+        if env_id in registry:
+            continue
+        family = env_id.split("-")[1].lower()
+        kwargs = {} if family == "v0" else {"object": family}
+        register(id=env_id, entry_point=entry, kwargs=kwargs)
+
+
+_register_envs()
+
+__all__ = [
+    "CONFIGS",
+    "ENV_IDS",
+    "FAMILIES",
+    "PG70",
+    "DatasetError",
+    "EmptyRegionError",
+    "FMGraspError",
+    "GripperGeometry",
+    "ModelNotFoundError",
+    "ObjectConfig",
+    "PlannerError",
+    "RegionError",
+    "SceneError",
+    "UnknownObjectError",
+    "UnreachableGraspError",
+    "__version__",
+    "load_object",
+    "model_path",
+    "models_dir",
+    "sample_configuration",
+]

@@ -1,0 +1,17 @@
+"""Procedural object families of the fmgrasp dataset (templates, part labels, deformation rigs)."""
+
+from fmgrasp_env.objects.base import Family, Template
+from fmgrasp_env.objects.cable import Cable
+from fmgrasp_env.objects.pipe import Pipe
+from fmgrasp_env.objects.pliers import Pliers
+from fmgrasp_env.objects.teddy import Teddy
+
+#: Family registry, in the dataset's order.
+FAMILY_TYPES: dict[str, type[Family]] = {
+    "cable": Cable,
+    "teddy": Teddy,
+    "pipe": Pipe,
+    "pliers": Pliers,
+}
+
+__all__ = ["FAMILY_TYPES", "Cable", "Family", "Pipe", "Pliers", "Teddy", "Template"]

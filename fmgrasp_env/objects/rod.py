@@ -1,0 +1,58 @@
+"""Planar bending of a rod-like template along its rest centreline (the x axis).
+
+Each vertex carries an arc-length coordinate ``s`` on the rest centreline and an offset
+``(x - s, y, z)`` in the rest frame. A curvature profile ``kappa(s)`` (1/m) defines a planar
+centreline by integration; the vertex moves with the centreline's Frenet frame at ``s``. Arc
+length along the centreline is preserved exactly, so the map is isometric up to the ratio of the
+rod radius to the bend radius.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["bend", "centreline", "self_clearance"]
+
+
+def centreline(kappa: np.ndarray, length: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Integrate a sampled curvature profile.
+
+    Args:
+        kappa: ``(k,)`` curvature at ``k`` uniform samples of ``[0, length]``, 1/m.
+        length: rod length, m.
+
+    Returns:
+        ``s (k,)``, heading ``theta (k,)`` rad and positions ``c (k, 2)`` m, with c(0) = 0 and
+        theta(0) = 0.
+    """
+    s = np.linspace(0.0, length, len(kappa))
+    ds = np.diff(s)
+    theta = np.concatenate([[0.0], np.cumsum(0.5 * (kappa[1:] + kappa[:-1]) * ds)])
+    # Midpoint rule on the heading keeps |c'| = 1 to second order.
+    mid = 0.5 * (theta[1:] + theta[:-1])
+    steps = np.stack([np.cos(mid), np.sin(mid)], axis=1) * ds[:, None]
+    c = np.concatenate([[[0.0, 0.0]], np.cumsum(steps, axis=0)])
+    return s, theta, c
+
+
+def bend(arc: np.ndarray, offsets: np.ndarray, kappa: np.ndarray, length: float) -> np.ndarray:
+    """Deformed positions ``(n, 3)`` of vertices with arc length ``arc (n,)`` and rest
+    ``offsets (n, 3)`` (along the centreline, sideways, up) under curvature ``kappa``."""
+    s, theta, c = centreline(kappa, length)
+    th = np.interp(arc, s, theta)
+    cx = np.interp(arc, s, c[:, 0])
+    cy = np.interp(arc, s, c[:, 1])
+    t = np.stack([np.cos(th), np.sin(th)], axis=1)
+    nrm = np.stack([-np.sin(th), np.cos(th)], axis=1)
+    xy = np.stack([cx, cy], axis=1) + offsets[:, :1] * t + offsets[:, 1:2] * nrm
+    return np.concatenate([xy, offsets[:, 2:3]], axis=1)
+
+
+def self_clearance(kappa: np.ndarray, length: float, skip: float) -> float:
+    """Smallest distance (m) between centreline points more than ``skip`` m apart in arc length."""
+    s, _, c = centreline(kappa, length)
+    step = max(1, len(s) // 400)
+    s, c = s[::step], c[::step]
+    d = np.linalg.norm(c[:, None] - c[None], axis=2)
+    far = np.abs(s[:, None] - s[None]) > skip
+    return float(d[far].min()) if far.any() else float("inf")
