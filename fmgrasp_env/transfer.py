@@ -1,0 +1,470 @@
+"""Grasp transfer by region correspondence: the paper's Algorithm 1.
+
+Given a :class:`~fmgrasp_env.grasp_model.GraspModel` on the source X, a target surface Y and a
+point-to-point correspondence:
+
+1. the region's vertices V_X and their matches V_Y;
+2. a rigid transform T with R V_X + t ≈ V_Y, robust to wrong matches (:func:`robust_rigid_transform`);
+3. the first ranked grasp whose transfer g_Y = T g_i passes the IK check;
+4. local re-planning of g_Y (:func:`replan`): the cost of the paper's eq. (2),
+   Σ_j μ1 ‖p_c^(j) − p_Y^(j)‖ + μ2 ε + Ψ;
+5. the grasp with its diagnostics (:class:`TransferResult`).
+
+Everything is in the world frame (the robot base), metres and radians.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from fmgrasp_env.errors import EmptyRegionError, UnreachableGraspError
+from fmgrasp_env.gripper import PG70, GripperGeometry
+
+__all__ = [
+    "ReplanParams",
+    "ReplanResult",
+    "RigidFit",
+    "TransferResult",
+    "finger_contacts",
+    "kabsch",
+    "replan",
+    "robust_rigid_transform",
+    "transfer_grasp",
+]
+
+Reachable = Callable[[np.ndarray], bool]
+"""IK check: ``reachable(T_world_tool (4, 4)) -> bool``."""
+
+
+# -- rigid alignment ------------------------------------------------------------------------------
+def kabsch(P: np.ndarray, Q: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """Rigid ``T (4, 4)`` minimising Σ w_i ‖R P_i + t − Q_i‖² (no scale, det R = +1).
+
+    Args:
+        P: ``(k, 3)`` source points.
+        Q: ``(k, 3)`` their matches.
+        weights: ``(k,)`` non-negative weights (default uniform).
+    """
+    w = np.ones(len(P)) if weights is None else np.asarray(weights, dtype=float)
+    w = w / w.sum()
+    mp, mq = w @ P, w @ Q
+    H = (P - mp).T @ ((Q - mq) * w[:, None])
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+    R = Vt.T @ D @ U.T
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = mq - R @ mp
+    return T
+
+
+class RigidFit(NamedTuple):
+    """A robust rigid fit of matched point sets."""
+
+    T: np.ndarray
+    """(4, 4) transform from source to target, world frame."""
+    inliers: np.ndarray
+    """(k,) bool: matches within the inlier threshold after refinement."""
+    rms: float
+    """RMS residual of the inliers, m."""
+    threshold: float
+    """Inlier threshold used, m."""
+
+
+def _apply(T: np.ndarray, P: np.ndarray) -> np.ndarray:
+    return P @ T[:3, :3].T + T[:3, 3]
+
+
+def robust_rigid_transform(
+    P: np.ndarray,
+    Q: np.ndarray,
+    *,
+    threshold: float | None = None,
+    n_hypotheses: int = 200,
+    refine_iters: int = 10,
+    seed: int = 0,
+) -> RigidFit:
+    """Rigid transform of matched points that tolerates a large fraction of wrong matches.
+
+    The choice: RANSAC over minimal 3-point samples scored by inlier count (a wrong match
+    from a flipped or drifting correspondence is an outlier of any size, so least squares alone
+    would be dragged off), then iteratively reweighted Kabsch with Tukey's biweight at the
+    inlier threshold. Breakdown is well beyond 50 % outliers when the inliers are consistent.
+
+    Args:
+        P: ``(k, 3)`` source points (k >= 3).
+        Q: ``(k, 3)`` matches.
+        threshold: inlier distance, m; default 15 % of the region's RMS radius, at least 3 mm.
+        n_hypotheses: RANSAC samples.
+        refine_iters: IRLS iterations.
+        seed: RANSAC sampling seed.
+    """
+    P = np.asarray(P, dtype=float)
+    Q = np.asarray(Q, dtype=float)
+    if len(P) < 3 or len(P) != len(Q):
+        raise EmptyRegionError(f"need at least 3 matched points, got {len(P)} and {len(Q)}")
+    if threshold is None:
+        radius = np.sqrt(((P - P.mean(axis=0)) ** 2).sum(axis=1).mean())
+        threshold = max(0.003, 0.15 * radius)
+    rng = np.random.default_rng(seed)
+    best_T, best_count = kabsch(P, Q), -1
+    for _ in range(n_hypotheses):
+        idx = rng.choice(len(P), 3, replace=False)
+        a = P[idx]
+        if np.linalg.norm(np.cross(a[1] - a[0], a[2] - a[0])) < 1e-8:
+            continue
+        T = kabsch(a, Q[idx])
+        count = int((np.linalg.norm(_apply(T, P) - Q, axis=1) < threshold).sum())
+        if count > best_count:
+            best_T, best_count = T, count
+    T = best_T
+    for _ in range(refine_iters):
+        r = np.linalg.norm(_apply(T, P) - Q, axis=1)
+        u = np.clip(r / threshold, 0.0, 1.0)
+        w = (1 - u**2) ** 2
+        if w.sum() < 1e-9:
+            break
+        T = kabsch(P, Q, w)
+    r = np.linalg.norm(_apply(T, P) - Q, axis=1)
+    inl = r < threshold
+    rms = float(np.sqrt((r[inl] ** 2).mean())) if inl.any() else float("inf")
+    return RigidFit(T, inl, rms, float(threshold))
+
+
+# -- finger contacts by ray casting ----------------------------------------------------------------
+def _ray_hits(
+    origins: np.ndarray, direction: np.ndarray, tri: np.ndarray, max_t: float
+) -> np.ndarray:
+    """Distance along ``direction`` to the first triangle hit for each origin (inf if none)."""
+    e1 = tri[:, 1] - tri[:, 0]
+    e2 = tri[:, 2] - tri[:, 0]
+    pvec = np.cross(direction, e2)  # (m, 3)
+    det = (e1 * pvec).sum(axis=1)
+    ok = np.abs(det) > 1e-14
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    s = origins[:, None, :] - tri[None, :, 0]  # (r, m, 3)
+    u = (s * pvec[None]).sum(axis=2) * inv[None]
+    qvec = np.cross(s, e1[None])
+    v = (qvec * direction[None, None]).sum(axis=2) * inv[None]
+    t = (qvec * e2[None]).sum(axis=2) * inv[None]
+    hit = ok[None] & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= max_t)
+    return np.where(hit, t, np.inf).min(axis=1)
+
+
+def finger_contacts(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    T_world_tool: np.ndarray,
+    opening: float,
+    *,
+    gripper: GripperGeometry = PG70,
+    grid: int = 3,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Where the two pads would first touch the surface when closing from ``opening``.
+
+    Rays start on a ``grid × grid`` lattice over each pad and travel along the closing axis
+    toward the other finger; the finger's contact is the centroid of the hits within 1 mm of its
+    earliest one (the patch a flat pad touches first).
+
+    Returns:
+        ``contacts (2, 3)`` (−y finger, +y finger; NaN where the pad hits nothing) and
+        ``travel (2,)`` closing distance of each finger before touching, m (inf: no hit).
+    """
+    R, p = T_world_tool[:3, :3], T_world_tool[:3, 3]
+    half_w = 0.4 * gripper.finger_size[0]
+    half_l = 0.4 * gripper.pad_length
+    gx, gz = np.meshgrid(np.linspace(-half_w, half_w, grid), np.linspace(-half_l, half_l, grid))
+    lattice = np.stack([gx.ravel(), np.zeros(gx.size), gz.ravel()], axis=1)
+    # Only triangles near the jaws matter: prefilter by distance to the TCP.
+    reach = 0.5 * opening + np.hypot(half_w, half_l) + 0.01
+    centres = vertices[faces].mean(axis=1)
+    near = np.linalg.norm(centres - p, axis=1) < reach + 0.05
+    tri = vertices[faces[near]]
+    contacts = np.full((2, 3), np.nan)
+    travel = np.full(2, np.inf)
+    if len(tri) == 0:
+        return contacts, travel
+    for j, sign in enumerate((-1.0, 1.0)):
+        start_tool = lattice + np.array([0.0, sign * 0.5 * opening, 0.0])
+        origins = start_tool @ R.T + p
+        direction = -sign * R[:, 1]
+        t = _ray_hits(origins, direction, tri, max_t=0.5 * opening + 0.005)
+        t_min = float(t.min())
+        if np.isfinite(t_min):
+            # A flat pad touches a patch, not a point: average the rays that land within 1 mm
+            # of the first touch.
+            first = t <= t_min + 1e-3
+            travel[j] = t_min
+            contacts[j] = (origins[first] + t[first, None] * direction).mean(axis=0)
+    return contacts, travel
+
+
+# -- local re-planning -----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ReplanParams:
+    """Weights and search settings of the local re-planning (the paper's eq. 2).
+
+    The contact term is measured in units of ``contact_scale`` and ε is the squared pose change
+    in units of a trust region (``trust_translation``, ``trust_rotation``): with the paper's
+    μ1 = 0.2, μ2 = 0.8 this corrects offsets of a few centimetres and keeps a good grasp
+    where it is. (With linear ε the paper's weights would never move the grasp.)
+
+    Attributes:
+        mu1: weight of the finger-contact error.
+        mu2: weight of the pose change ε.
+        psi: penalty Ψ added when the grasp is unreachable (IK fails).
+        collision_penalty: added per target point inside the palm or finger boxes (/10).
+        miss_penalty: contact error (in contact_scale units) of a pad that touches nothing.
+        contact_scale: m.
+        trust_translation: m.
+        trust_rotation: rad.
+        iterations: cross-entropy iterations.
+        samples: candidate poses per iteration.
+        seed: sampling seed.
+    """
+
+    mu1: float = 0.2
+    mu2: float = 0.8
+    psi: float = 100.0
+    collision_penalty: float = 1.0
+    miss_penalty: float = 5.0
+    contact_scale: float = 0.01
+    trust_translation: float = 0.05
+    trust_rotation: float = 0.6
+    iterations: int = 5
+    samples: int = 48
+    seed: int = 0
+
+
+class ReplanResult(NamedTuple):
+    """Outcome of :func:`replan`."""
+
+    T_world_tool: np.ndarray
+    """(4, 4) re-planned grasp g'_Y."""
+    cost: float
+    """Value of the cost at g'_Y."""
+    contact_error_before: float
+    """Mean ‖p_c − p_Y‖ at g_Y, m (NaN if a pad missed)."""
+    contact_error_after: float
+    """Mean ‖p_c − p_Y‖ at g'_Y, m (NaN if a pad missed)."""
+    reachable: bool
+    """IK check of g'_Y."""
+    evaluations: int
+    """Cost evaluations spent."""
+
+
+def _se3_exp(xi: np.ndarray) -> np.ndarray:
+    """Pose perturbation (translation first, then rotation vector) as a 4×4 in the tool frame."""
+    from scipy.spatial.transform import Rotation
+
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec(xi[3:]).as_matrix()
+    T[:3, 3] = xi[:3]
+    return T
+
+
+def _points_in_gripper(
+    points: np.ndarray, T_world_tool: np.ndarray, opening: float, gripper
+) -> int:
+    local = (points - T_world_tool[:3, 3]) @ T_world_tool[:3, :3]
+    n = 0
+    for centre, half in gripper.boxes(opening):
+        n += int(np.all(np.abs(local - centre) < half, axis=1).sum())
+    return n
+
+
+def replan(
+    T_world_tool: np.ndarray,
+    target_contacts: np.ndarray,
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    opening: float,
+    reachable: Reachable,
+    *,
+    params: ReplanParams = ReplanParams(),
+    gripper: GripperGeometry = PG70,
+) -> ReplanResult:
+    """Local re-planning of a transferred grasp g_Y toward the matched contacts p_Y.
+
+    Minimises Σ_j μ1 ‖p_c^(j)(g') − p_Y^(j)‖ + μ2 ε(g', g_Y) + Ψ(g') over poses g' = g_Y exp(ξ)
+    with a seeded cross-entropy search in the tool frame; p_c are ray-cast pad contacts on Y.
+
+    Args:
+        T_world_tool: ``(4, 4)`` transferred grasp g_Y.
+        target_contacts: ``(2, 3)`` p_Y: matches of the source finger contacts on Y (−y, +y).
+        vertices: ``(n, 3)`` target surface Y, world frame.
+        faces: ``(m, 3)``.
+        opening: jaw opening before closing, m.
+        reachable: IK check.
+    """
+    p = params
+    rng = np.random.default_rng(p.seed)
+    scale = np.array([p.trust_translation] * 3 + [p.trust_rotation] * 3)
+    evaluations = 0
+    ik_cache: dict[bytes, bool] = {}
+
+    def contact_error(T: np.ndarray) -> tuple[float, float]:
+        c, _ = finger_contacts(vertices, faces, T, opening, gripper=gripper)
+        d = np.linalg.norm(c - target_contacts, axis=1)
+        missed = ~np.isfinite(d)
+        d_units = np.where(missed, p.miss_penalty, d / p.contact_scale)
+        mean_m = float(np.mean(d)) if not missed.any() else float("nan")
+        return float(d_units.sum()), mean_m
+
+    def cost(xi: np.ndarray, check_ik: bool) -> tuple[float, np.ndarray]:
+        nonlocal evaluations
+        evaluations += 1
+        T = T_world_tool @ _se3_exp(xi)
+        c_units, _ = contact_error(T)
+        eps = float(((xi / scale) ** 2).sum())
+        f = p.mu1 * c_units + p.mu2 * eps
+        f += p.collision_penalty * _points_in_gripper(vertices, T, opening, gripper) / 10.0
+        if check_ik:
+            key = np.round(xi, 6).tobytes()
+            if key not in ik_cache:
+                ik_cache[key] = bool(reachable(T))
+            f += 0.0 if ik_cache[key] else p.psi
+        return f, T
+
+    mean = np.zeros(6)
+    std = scale / 2
+    best_xi, (best_f, _) = mean.copy(), cost(mean, check_ik=False)
+    for _ in range(p.iterations):
+        xs = mean + std * rng.standard_normal((p.samples, 6))
+        fs = np.array([cost(x, check_ik=False)[0] for x in xs])
+        elite = xs[np.argsort(fs)[: max(4, p.samples // 8)]]
+        mean, std = elite.mean(axis=0), elite.std(axis=0) + 1e-4 * scale
+        k = int(np.argmin(fs))
+        if fs[k] < best_f:
+            best_f, best_xi = float(fs[k]), xs[k]
+    # Ψ: walk the candidates from best to worst until one is reachable (IK is the costly part).
+    candidates = [best_xi, mean, np.zeros(6)]
+    scored = sorted(((cost(x, check_ik=True)[0], i) for i, x in enumerate(candidates)))
+    f_final, i_final = scored[0]
+    xi_final = candidates[i_final]
+    T_final = T_world_tool @ _se3_exp(xi_final)
+    _, before = contact_error(T_world_tool)
+    _, after = contact_error(T_final)
+    return ReplanResult(
+        T_world_tool=T_final,
+        cost=float(f_final),
+        contact_error_before=before,
+        contact_error_after=after,
+        reachable=ik_cache.get(np.round(xi_final, 6).tobytes(), False),
+        evaluations=evaluations,
+    )
+
+
+# -- the whole transfer ----------------------------------------------------------------------------
+class TransferResult(NamedTuple):
+    """A transferred, checked and re-planned grasp with its diagnostics."""
+
+    T_world_tool: np.ndarray
+    """(4, 4) final grasp g'_Y."""
+    opening: float
+    """Jaw opening before closing, m."""
+    T_region: np.ndarray
+    """(4, 4) rigid transform of the region, source world -> target world."""
+    region_residual: float
+    """RMS residual of the region fit (inliers), m."""
+    inlier_fraction: float
+    """Share of region matches consistent with the rigid fit."""
+    grasp_index: int
+    """Rank of the source grasp that passed the IK check (0 = best)."""
+    grasps_tried: int
+    """How many transferred grasps were IK-checked."""
+    target_contacts: np.ndarray
+    """(2, 3) p_Y: matches of the source finger contacts."""
+    contact_error_before: float
+    """Mean pad-contact error of g_Y, m."""
+    contact_error_after: float
+    """Mean pad-contact error of g'_Y, m."""
+    reachable: bool
+    """IK check of the final grasp."""
+
+
+def transfer_grasp(
+    model,
+    target_vertices: np.ndarray,
+    target_faces: np.ndarray,
+    source_to_target: np.ndarray,
+    reachable: Reachable,
+    *,
+    replan_params: ReplanParams | None = ReplanParams(),
+    max_grasps: int = 50,
+    seed: int = 0,
+) -> TransferResult:
+    """Algorithm 1 of the paper.
+
+    Args:
+        model: :class:`~fmgrasp_env.grasp_model.GraspModel` on the source.
+        target_vertices: ``(n_t, 3)`` target surface Y in the world frame.
+        target_faces: ``(m_t, 3)``.
+        source_to_target: ``(n_s,)`` for each source vertex its matched target vertex.
+        reachable: IK check of a tool pose.
+        replan_params: None skips re-planning.
+        max_grasps: how many ranked grasps to try before giving up.
+        seed: seed of the robust fit and the re-planning search.
+
+    Raises:
+        EmptyRegionError: the model has no grasps or no region vertices.
+        UnreachableGraspError: none of the first ``max_grasps`` transferred grasps is reachable.
+    """
+    grasps = model.grasps
+    if len(grasps) == 0 or len(model.region_vertex_ids) < 3:
+        raise EmptyRegionError(f"grasp model of {model.region_name or 'region'} has no grasps")
+    src_world = model.vertices_world
+    V_X = src_world[model.region_vertex_ids]
+    V_Y = target_vertices[source_to_target[model.region_vertex_ids]]
+    fit = robust_rigid_transform(V_X, V_Y, seed=seed)
+    T = fit.T
+    tried, chosen = 0, -1
+    for i in range(min(max_grasps, len(grasps))):
+        tried += 1
+        if reachable(T @ grasps.T_world_tool[i]):
+            chosen = i
+            break
+    if chosen < 0:
+        raise UnreachableGraspError(
+            f"none of the first {tried} transferred grasps of {model.region_name or 'the region'} "
+            f"passes the IK check"
+        )
+    g_Y = T @ grasps.T_world_tool[chosen]
+    opening = float(grasps.opening[chosen])
+    # p_Y: the source contacts' nearest source vertices, mapped to the target.
+    nearest = cKDTree(src_world).query(grasps.contacts_world[chosen])[1]
+    p_Y = target_vertices[source_to_target[nearest]]
+    if replan_params is None:
+        c, _ = finger_contacts(target_vertices, target_faces, g_Y, opening)
+        err = float(np.linalg.norm(c - p_Y, axis=1).mean())
+        return TransferResult(
+            g_Y, opening, T, fit.rms, float(fit.inliers.mean()), chosen, tried, p_Y, err, err, True
+        )
+    rp = replan(
+        g_Y,
+        p_Y,
+        target_vertices,
+        target_faces,
+        opening,
+        reachable,
+        params=ReplanParams(**{**replan_params.__dict__, "seed": seed}),
+    )
+    final = rp.T_world_tool if rp.reachable else g_Y
+    return TransferResult(
+        final,
+        opening,
+        T,
+        fit.rms,
+        float(fit.inliers.mean()),
+        chosen,
+        tried,
+        p_Y,
+        rp.contact_error_before,
+        rp.contact_error_after if rp.reachable else rp.contact_error_before,
+        True,
+    )

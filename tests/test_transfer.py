@@ -1,0 +1,123 @@
+"""Grasp transfer: robust rigid fit, pad ray casts and local re-planning."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from fmgrasp_env.errors import EmptyRegionError
+from fmgrasp_env.transfer import (
+    ReplanParams,
+    finger_contacts,
+    kabsch,
+    replan,
+    robust_rigid_transform,
+)
+
+
+def _random_T(rng):
+    T = np.eye(4)
+    T[:3, :3] = Rotation.random(random_state=rng.integers(1 << 30)).as_matrix()
+    T[:3, 3] = rng.uniform(-0.5, 0.5, 3)
+    return T
+
+
+def test_kabsch_recovers_exact_transform():
+    rng = np.random.default_rng(0)
+    P = rng.normal(size=(50, 3)) * 0.05
+    T = _random_T(rng)
+    Q = P @ T[:3, :3].T + T[:3, 3]
+    np.testing.assert_allclose(kabsch(P, Q), T, atol=1e-10)
+
+
+def test_kabsch_never_returns_a_reflection():
+    rng = np.random.default_rng(1)
+    P = rng.normal(size=(40, 3))
+    Q = P * np.array([1.0, 1.0, -1.0])  # a mirror image: the best rotation, not the mirror
+    R = kabsch(P, Q)[:3, :3]
+    assert np.linalg.det(R) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_robust_fit_recovers_transform_with_30_percent_outliers(seed):
+    rng = np.random.default_rng(seed)
+    P = rng.uniform(-0.04, 0.04, size=(300, 3))
+    T = _random_T(rng)
+    Q = P @ T[:3, :3].T + T[:3, 3] + rng.normal(scale=5e-4, size=P.shape)
+    bad = rng.choice(len(P), int(0.3 * len(P)), replace=False)
+    Q[bad] = rng.uniform(-0.5, 0.5, size=(len(bad), 3))  # wrong matches anywhere
+    fit = robust_rigid_transform(P, Q, seed=seed)
+    ang = np.linalg.norm(Rotation.from_matrix(fit.T[:3, :3] @ T[:3, :3].T).as_rotvec())
+    assert ang < np.deg2rad(0.5)
+    assert np.linalg.norm(fit.T[:3, 3] - T[:3, 3]) < 1e-3
+    assert fit.inliers[bad].mean() < 0.05 and fit.inliers.mean() == pytest.approx(0.7, abs=0.03)
+    # Plain least squares is dragged far off by the same outliers.
+    naive = kabsch(P, Q)
+    assert np.linalg.norm(naive[:3, 3] - T[:3, 3]) > 5e-3
+
+
+def test_robust_fit_rejects_too_few_points():
+    with pytest.raises(EmptyRegionError):
+        robust_rigid_transform(np.zeros((2, 3)), np.zeros((2, 3)))
+
+
+def _box():
+    box = trimesh.creation.box(extents=(0.04, 0.06, 0.10))
+    box.apply_translation([0.6, 0.0, 0.05])
+    return np.asarray(box.vertices), np.asarray(box.faces)
+
+
+def _top_grasp(y_offset=0.0, yaw=0.0):
+    # Approach straight down (tool z = world -z), closing along world x.
+    T = np.eye(4)
+    R = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # x_t=y_w, y_t=x_w, z_t=-z_w
+    T[:3, :3] = Rotation.from_euler("z", yaw).as_matrix() @ R
+    T[:3, 3] = [0.6, y_offset, 0.08]
+    return T
+
+
+def test_pad_ray_casts_hit_the_box_faces():
+    v, f = _box()
+    contacts, travel = finger_contacts(v, f, _top_grasp(), opening=0.068)
+    # -y tool finger sits at world -x: it lands on the x = 0.58 face, the other on x = 0.62.
+    np.testing.assert_allclose(contacts[:, 0], [0.58, 0.62], atol=1e-9)
+    np.testing.assert_allclose(travel, [0.014, 0.014], atol=1e-9)
+    contacts, travel = finger_contacts(v, f, _top_grasp(y_offset=0.2), opening=0.068)
+    assert np.isinf(travel).all() and np.isnan(contacts).all()
+
+
+def test_replanning_lowers_contact_error_of_a_perturbed_grasp():
+    v, f = _box()
+    good = _top_grasp()
+    target, _ = finger_contacts(v, f, good, opening=0.068)
+    perturbed = _top_grasp(y_offset=0.015, yaw=np.deg2rad(12))
+    before, _ = finger_contacts(v, f, perturbed, opening=0.068)
+    err_before = np.linalg.norm(before - target, axis=1).mean()
+    r = replan(perturbed, target, v, f, 0.068, lambda T: True, params=ReplanParams(seed=3))
+    assert r.reachable
+    assert r.contact_error_before == pytest.approx(err_before)
+    assert r.contact_error_after < 0.5 * r.contact_error_before
+    assert r.contact_error_after < 0.006
+
+
+def test_replanning_keeps_an_already_good_grasp_and_respects_psi():
+    v, f = _box()
+    good = _top_grasp()
+    target, _ = finger_contacts(v, f, good, opening=0.068)
+    r = replan(good, target, v, f, 0.068, lambda T: True)
+    assert np.linalg.norm(r.T_world_tool[:3, 3] - good[:3, 3]) < 0.004
+    # Only the unperturbed pose is reachable: Ψ must keep it.
+    only_start = lambda T: bool(np.allclose(T, good))  # noqa: E731
+    perturbed = _top_grasp(y_offset=0.015)
+    r = replan(perturbed, target, v, f, 0.068, only_start)
+    assert not r.reachable or np.allclose(r.T_world_tool, perturbed)
+
+
+def test_replanning_is_deterministic_for_a_seed():
+    v, f = _box()
+    target, _ = finger_contacts(v, f, _top_grasp(), opening=0.068)
+    a = replan(_top_grasp(0.01), target, v, f, 0.068, lambda T: True, params=ReplanParams(seed=5))
+    b = replan(_top_grasp(0.01), target, v, f, 0.068, lambda T: True, params=ReplanParams(seed=5))
+    np.testing.assert_array_equal(a.T_world_tool, b.T_world_tool)
