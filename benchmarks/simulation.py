@@ -16,17 +16,20 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import sys
 import time
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+# benchmarks/correspondence.py would shadow the correspondence package: drop the script dir.
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).parent.resolve()]
 
-import mujoco
-import numpy as np
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
 
-from fmgrasp_env import protocol as pr
-from fmgrasp_env import robot as rb
-from fmgrasp_env import scene as scn
+from fmgrasp_env import protocol as pr  # noqa: E402
+from fmgrasp_env import robot as rb  # noqa: E402
+from fmgrasp_env import scene as scn  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results" / "simulation.md"
 
@@ -115,23 +118,29 @@ def _bar_tip(sc):
 
 
 def bench_trials(objects, repeats: int) -> list[str]:
-    rows = ["| object | lift | rotation | shake | grip force (N) | max slip (mm) | sim time (s) | "
-            "wall time (s) | CPU time (s) | real-time factor (wall / CPU) |",
-            "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    rows = ["| object | lift | rotation | shake | part | grip force (N) | max slip (mm) | "
+            "sim time (s) | wall time (s) | CPU time (s) | real-time factor (wall / CPU) |",
+            "|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for name, obj, grasp in objects:
-        if grasp is None:
-            continue
         sc = scn.build_scene(obj, seed=0)
         r = rb.Robot(sc)
+        region = None
+        if grasp is None:
+            T, width = planner_grasp(sc)
+            name += " (planner grasp, default region)"
+            region = obj.region_vertices()
+        else:
+            T, width = grasp(sc), 0.068
         walls, cpus = [], []
         for _ in range(repeats):
             c0 = time.process_time()
-            res = pr.run_trial(sc, grasp(sc), 0.068, robot=r)
+            res = pr.run_trial(sc, T, width, robot=r, region_vertices=region)
             cpus.append(time.process_time() - c0)
             walls.append(res.wall_time)
         w, c = float(np.median(walls)), float(np.median(cpus))
         rows.append(
             f"| {name} | {res.lift} | {res.rotation} | {res.shake} | "
+            f"{res.part if region is not None else '—'} | "
             f"{res.grip_force[0]:.2f} / {res.grip_force[1]:.2f} | {1e3 * res.slip_translation:.1f} "
             f"| {res.sim_time:.1f} | {w:.2f} | {c:.2f} | {res.sim_time / w:.1f}x / "
             f"{res.sim_time / c:.1f}x |"
@@ -139,20 +148,42 @@ def bench_trials(objects, repeats: int) -> list[str]:
     return rows
 
 
-def bench_contact_settings() -> list[str]:
+def _verdict(res: pr.TrialResult) -> str:
+    return "passes all" if res.shake else (res.failure.split(":")[0] + " fails")
+
+
+def planner_grasp(sc: scn.Scene) -> tuple[np.ndarray, float]:
+    """Best-ranked LoCoMo grasp on the object's default region that passes the IK check."""
+    from fmgrasp_env import planner
+
+    obj = sc.obj
+    T0 = sc.T_world_object0
+    V = obj.mesh.vertices @ T0[:3, :3].T + T0[:3, 3]
+    gs = planner.plan_grasps_on_mesh(
+        V, obj.mesh.faces, table_height=scn.TABLE_TOP_Z, contact_vertex_ids=obj.region_vertices()
+    )
+    r = rb.Robot(sc)
+    for i in range(len(gs)):
+        T = gs.T_world_tool[i]
+        if r.ik(T).converged and r.ik(pr.pregrasp_pose(T)).converged:
+            return T, float(gs.opening[i])
+    raise RuntimeError("no reachable planner grasp")
+
+
+def bench_contact_settings(pliers_obj=None) -> list[str]:
     rows = ["| timestep (ms) | pad/object solref (ms) | cone, impratio | box: shake passed | "
-            "box: max slip (mm) | grip force error (%) | tip-held bar: result | CPU per trial (s) |",
-            "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+            "box: max slip (mm) | grip force error (%) | tip-held bar | pliers, planner grasp | "
+            "CPU per box trial (s) |", "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     box, bar = scn.box_prop(), scn.bar_prop()
     orig = scn.compose_spec
     sweep = [
-        (0.001, 0.002, "elliptic", 10.0),
+        (0.002, 0.004, "elliptic", 100.0),  # the defaults
+        (0.001, 0.002, "elliptic", 100.0),
+        (0.004, 0.008, "elliptic", 100.0),
+        (0.002, 0.02, "elliptic", 100.0),
         (0.002, 0.004, "elliptic", 10.0),
-        (0.002, 0.02, "elliptic", 10.0),
-        (0.004, 0.008, "elliptic", 10.0),
         (0.002, 0.004, "elliptic", 1.0),
-        (0.002, 0.004, "elliptic", 100.0),
-        (0.002, 0.004, "pyramidal", 10.0),
+        (0.002, 0.004, "pyramidal", 100.0),
     ]
     for dt, solref, cone, impratio in sweep:
 
@@ -178,11 +209,16 @@ def bench_contact_settings() -> list[str]:
             err = 100 * np.max(np.abs(res.grip_force - 50.0)) / 50.0
             sc2 = scn.build_scene(bar, seed=0)
             tip = pr.run_trial(sc2, _bar_tip(sc2), 0.068)
-            verdict = "passes all" if tip.shake else (tip.failure.split(":")[0] + " fails")
+            verdict = _verdict(tip)
+            pliers = "—"
+            if pliers_obj is not None:
+                sc3 = scn.build_scene(pliers_obj, seed=0)
+                T3, w3 = planner_grasp(sc3)
+                pliers = _verdict(pr.run_trial(sc3, T3, w3))
             warn = sc.warnings() or sc2.warnings()
             rows.append(
                 f"| {dt * 1e3:g} | {solref * 1e3:g} | {cone}, {impratio:g} | {res.shake} | "
-                f"{1e3 * res.slip_translation:.1f} | {err:.2f} | {verdict} | "
+                f"{1e3 * res.slip_translation:.1f} | {err:.2f} | {verdict} | {pliers} | "
                 f"{cpu:.2f}{' (warnings: ' + str(warn) + ')' if warn else ''} |"
             )
         finally:
@@ -216,6 +252,7 @@ def main() -> None:
     except Exception as exc:  # dataset assets not built: report and go on
         print(f"dataset objects skipped: {exc}")
 
+    pliers = next((o for n, o, _ in objects if "pliers" in n), None)
     t0 = time.time()
     out = [
         "# Simulation benchmark",
@@ -246,7 +283,7 @@ def main() -> None:
         "Same box and tip-held bar trials, varying the timestep, the contact time constant "
         "of pads and objects (MuJoCo's default is 20 ms), the friction cone and impratio:",
         "",
-        *bench_contact_settings(),
+        *bench_contact_settings(pliers),
         "",
         "How the defaults (`SceneOptions`, `models/pg70/pg70.xml`) follow from this table:",
         "",
@@ -258,10 +295,11 @@ def main() -> None:
         "* **2 ms timestep.** 1 ms halves the residual creep but costs ~40 % more CPU; 4 ms "
         "(solref 8 ms) nearly doubles the creep to within 2 mm of the 2 cm slip limit. 2 ms keeps "
         "the centred-box creep under half the limit and is stable through the shake.",
-        "* **Elliptic cone, impratio 10.** impratio 1 makes friction so soft that the tip-held "
-        "bar already fails the lift; 100 changes the box creep by < 5 % for ~25 % more CPU. "
-        "The elliptic cone is MuJoCo's physically exact Coulomb cone; the pyramidal one turns "
-        "the tip-held bar's verdict from a shake failure into a rotation failure.",
+        "* **Elliptic cone, impratio 100.** At impratio 10 the soft friction let a pliers held "
+        "by its handle turn in the grasp at a steady ~6 deg/s under a 0.2 N m load far below "
+        "the friction limit, failing the lift; at 1 even the tip-held bar fails the lift. 100 "
+        "holds the pliers and leaves the tip-held bar failing only where the torque exceeds "
+        "the grip (the shake). The elliptic cone is MuJoCo's exact Coulomb cone.",
         "* **implicitfast** integrates the servo and jaw damping implicitly; with it the arm "
         "servos (kp up to 3000 N m/rad) and jaws are stable at 2 ms.",
         "* **condim 4 on pads and objects** adds torsional friction about the pad normal.",
