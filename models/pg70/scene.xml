@@ -1,6 +1,6 @@
 <!-- The PG 70 alone, hanging 0.4 m above a floor with its jaws pointing down. -->
 <mujoco model="pg70 scene">
-  <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10"/>
+  <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="100"/>
 
   <asset>
     <model name="pg70" file="pg70.xml"/>
