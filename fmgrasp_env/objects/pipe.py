@@ -59,7 +59,7 @@ class Pipe(Family):
 
     name = "pipe"
     default_region = "wheel"
-    mass = 0.60
+    mass = 0.35  # PVC pipe of 32 mm at ~0.3 kg/m plus a 0.18 kg valve
     friction = 0.7
     description = "0.56 m pipe (30 mm), three 42 mm collars, gate valve with a 103 mm hand-wheel"
 

@@ -1,0 +1,118 @@
+"""The Gymnasium environments: API conformance, determinism, scored failures, policies."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import fmgrasp_env
+from fmgrasp_env.policies import Grasp, OraclePolicy, TransferPolicy
+
+
+def _make(env_id="FMGrasp-v0", **kw):
+    kw.setdefault("perception", "true")
+    return gym.make(env_id, **kw)
+
+
+@pytest.mark.parametrize("env_id", fmgrasp_env.ENV_IDS)
+def test_check_env_passes(env_id):
+    env = _make(env_id, config=1)
+    check_env(env.unwrapped, skip_render_check=True)
+    env.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("env_id", fmgrasp_env.ENV_IDS)
+def test_check_env_passes_with_reconstruction(env_id):
+    env = gym.make(env_id, config=1)
+    check_env(env.unwrapped, skip_render_check=True)
+    env.close()
+
+
+def test_default_make_and_documented_arguments():
+    env = gym.make("FMGrasp-v0")
+    base = env.unwrapped
+    assert (base.family, base.config, base.perception) == ("teddy", 1, "reconstruct")
+    env.close()
+    env = gym.make(
+        "FMGrasp-v0", object="teddy", config=2, render_mode="rgb_array", perception="true"
+    )
+    _, info = env.reset(seed=0)
+    assert info["config"] == 2
+    frame = env.render()
+    assert frame.shape == (480, 640, 3) and frame.std() > 5  # a real picture, not a blank
+    env.close()
+
+
+def test_random_and_unreachable_actions_are_scored_failures():
+    env = _make(config=1)
+    env.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for action in [
+        env.action_space.sample(),
+        np.array([1.4, 1.4, 1.4, 1, 0, 0, 0, 0.05]),  # out of reach
+        np.array([0.5, 0.0, 0.2, 0, 0, 0, 0, 0.05]),  # zero quaternion
+        np.r_[np.array([0.55, 0.0, 0.0]) + rng.uniform(-0.1, 0.1, 3), 1, 0, 0, 0, 0.05],
+    ]:
+        _, reward, terminated, truncated, info = env.step(action)
+        assert terminated and not truncated
+        assert reward == 0.0 and not info["lift"]
+        assert info["failure"]
+        env.reset(seed=3)
+    env.close()
+
+
+def test_same_seed_same_trial():
+    results = []
+    for _ in range(2):
+        env = _make(config=2)
+        obs, info = env.reset(seed=11)
+        grasp = OraclePolicy().plan(info["task"], env.unwrapped.reachable)
+        _, reward, _, _, step_info = env.step(grasp.to_action())
+        results.append(
+            (obs["points"], reward, step_info["contacts_world"], step_info["slip_translation"])
+        )
+        env.close()
+    np.testing.assert_array_equal(results[0][0], results[1][0])
+    assert results[0][1] == results[1][1]
+    np.testing.assert_array_equal(results[0][2], results[1][2])
+    assert results[0][3] == results[1][3]
+
+
+class ShiftedOracle:
+    """A user's policy in a few lines: the oracle's grasp, backed off 2 mm along the approach."""
+
+    name = "shifted-oracle"
+
+    def plan(self, task, reachable):
+        g = OraclePolicy().plan(task, reachable)
+        T = g.T_world_tool.copy()
+        T[:3, 3] -= 0.002 * T[:3, 2]
+        return Grasp(T, g.opening, {"note": "user policy"})
+
+
+def test_user_policy_plugs_in_and_runs():
+    policy = ShiftedOracle()
+    assert isinstance(policy, TransferPolicy)
+    env = _make(object="pliers", config=1)
+    _, info = env.reset(seed=0)
+    grasp = policy.plan(info["task"], env.unwrapped.reachable)
+    _, _, terminated, _, step_info = env.step(grasp.to_action())
+    assert terminated
+    assert step_info["reached"], step_info["failure"]
+    env.close()
+
+
+@pytest.mark.parametrize("family", fmgrasp_env.FAMILIES)
+def test_oracle_lifts_every_configuration(family):
+    lifted = []
+    for config in (1, 2, 3, 4):
+        env = _make(object=family, config=config)
+        _, info = env.reset(seed=config)
+        grasp = OraclePolicy().plan(info["task"], env.unwrapped.reachable)
+        _, _, _, _, step_info = env.step(grasp.to_action())
+        lifted.append((config, step_info["lift"], step_info["failure"]))
+        env.close()
+    assert all(ok for _, ok, _ in lifted), lifted
