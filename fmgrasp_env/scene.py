@@ -286,7 +286,11 @@ def _lowest_point(obj: Prop | MeshObject) -> float:
 
 
 def _add_object(
-    spec: mujoco.MjSpec, obj: Prop | MeshObject, T_world_object: np.ndarray, timestep: float
+    spec: mujoco.MjSpec,
+    obj: Prop | MeshObject,
+    T_world_object: np.ndarray,
+    timestep: float,
+    hull_vertices: int = 32,
 ) -> None:
     quat = np.zeros(4)
     mujoco.mju_mat2Quat(quat, np.ascontiguousarray(T_world_object[:3, :3]).ravel())
@@ -327,7 +331,9 @@ def _add_object(
     body.add_geom(name="object_visual", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="object_mesh",
                   **visual)  # fmt: skip
     for i, p in enumerate(obj.hull_paths):
-        spec.add_mesh(name=f"object_hull_{i}", file=str(p))
+        # At most 32 hull vertices: a long flat cable hull otherwise rests on the table with
+        # 50 contacts (150 for cable c1, 6k steps/s); 32 gives 65 contacts and 11k steps/s.
+        spec.add_mesh(name=f"object_hull_{i}", file=str(p), maxhullvert=hull_vertices)
         body.add_geom(
             name=f"object_collision_{i}",
             type=mujoco.mjtGeom.mjGEOM_MESH,
