@@ -290,7 +290,7 @@ def _add_object(
     obj: Prop | MeshObject,
     T_world_object: np.ndarray,
     timestep: float,
-    hull_vertices: int = 32,
+    hull_vertices: int = 48,
 ) -> None:
     quat = np.zeros(4)
     mujoco.mju_mat2Quat(quat, np.ascontiguousarray(T_world_object[:3, :3]).ravel())
@@ -331,8 +331,9 @@ def _add_object(
     body.add_geom(name="object_visual", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="object_mesh",
                   **visual)  # fmt: skip
     for i, p in enumerate(obj.hull_paths):
-        # At most 32 hull vertices: a long flat cable hull otherwise rests on the table with
-        # 50 contacts (150 for cable c1, 6k steps/s); 32 gives 65 contacts and 11k steps/s.
+        # At most 48 hull vertices (CoACD gives up to 64): a long flat cable hull otherwise rests
+        # on the table with ~50 contacts (134 for cable c1, 6.6k steps/s; 48: 68 and 10k). 32
+        # tipped teddy c4 over by 25 deg at rest; 48 rests like the full hulls (within 0.2 deg).
         spec.add_mesh(name=f"object_hull_{i}", file=str(p), maxhullvert=hull_vertices)
         body.add_geom(
             name=f"object_collision_{i}",
