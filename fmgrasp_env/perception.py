@@ -19,6 +19,7 @@ optical axis (the camera looks along its −z, image y is down the rows).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
@@ -49,9 +50,11 @@ __all__ = [
     "crop_to_workspace",
     "map_to_ground_truth",
     "noisy_depth",
+    "object_points",
     "reconstruct_surface",
     "remove_table_plane",
     "view_candidates",
+    "view_targets",
     "voxel_downsample",
 ]
 
@@ -92,6 +95,7 @@ class CaptureParams:
         noise: depth noise model.
         pixel_stride: back-project every n-th pixel (at 0.4 m a pixel spans ~0.9 mm, so 2
             still over-samples the 2 mm voxels).
+        target_spacing: long objects get one look-at point per this length, m.
         ik_iterations: differential-IK iterations per viewpoint attempt (reachable views
             converge in 4–6; unreachable ones fail faster with a small budget).
     """
@@ -105,6 +109,7 @@ class CaptureParams:
     rgb: bool = False
     noise: DepthNoise = DepthNoise()
     pixel_stride: int = 2
+    target_spacing: float = 0.25
     ik_iterations: int = 12
 
 
@@ -115,29 +120,35 @@ class ReconstructionParams:
     Attributes:
         workspace_radius: points farther than this horizontally from the target are dropped.
         workspace_height: points higher than this above the table are dropped.
+        crop_margin: with an object outline, the crop box is the outline grown by this (m).
         plane_distance: RANSAC inlier distance of the table plane.
         plane_margin: after RANSAC, points below ``plane + plane_margin`` are also dropped.
         voxel_size: voxel downsampling cell.
         normal_radius: neighbourhood radius of the normal estimate.
         close_bottom: add table points under the object's footprint (see module docstring).
-        footprint_band: points up to this height above the table outline the footprint.
-        footprint_closing: gaps in that outline up to about twice this are closed.
-        poisson_depth: octree depth; ``None`` chooses a cell of about ``voxel_size``.
-        density_quantile: Poisson vertices below this density quantile are trimmed.
+        section_closing: gaps in the footprint section up to about twice this are bridged, m.
+        fallback_height: if the surface does not close, the retry also puts table points under
+            every part of the cloud lower than this, m.
+        poisson_depth: octree depth; ``None`` chooses a cell of about 1.5 ``voxel_size``.
+        density_quantile: Poisson vertices below this density quantile are trimmed if they
+            are also farther than ``trim_distance`` from every input point.
+        trim_distance: see ``density_quantile``.
         target_vertices: vertex count after quadric decimation (the paper: 3000).
     """
 
     workspace_radius: float = 0.35
+    crop_margin: float = 0.08
     workspace_height: float = 0.45
     plane_distance: float = 0.003
     plane_margin: float = 0.002
     voxel_size: float = 0.002
     normal_radius: float = 0.006
     close_bottom: bool = True
-    footprint_band: float = 0.015
-    footprint_closing: float = 0.008
+    fallback_height: float = 0.01
+    section_closing: float = 0.004
     poisson_depth: int | None = None
     density_quantile: float = 0.01
+    trim_distance: float = 0.02
     target_vertices: int = 3000
 
 
@@ -304,34 +315,88 @@ def remove_table_plane(
     return height > max(distance, margin), plane
 
 
-def _footprint_points(
-    points: np.ndarray, table_z: float, band: float, cell: float, close_radius: float
-) -> np.ndarray:
-    """Points on the table plane filling the footprint outlined by the lowest object points.
+def _plane_section_points(V: np.ndarray, F: np.ndarray, z: float, step: float) -> np.ndarray:
+    """``(k, 2)`` xy samples, ``step`` apart, of the curves where a mesh crosses height ``z``."""
+    side = V[F, 2] > z  # (m, 3)
+    crossing = side.any(axis=1) & ~side.all(axis=1)
+    tri = V[F[crossing]]
+    cuts = []
+    for a, b in ((0, 1), (1, 2), (2, 0)):
+        za, zb = tri[:, a, 2] - z, tri[:, b, 2] - z
+        cut = (za * zb) < 0
+        t = np.where(cut, za / np.where(cut, za - zb, 1.0), np.nan)[:, None]
+        cuts.append(tri[:, a, :2] + t * (tri[:, b, :2] - tri[:, a, :2]))
+    ends = np.stack(cuts, axis=1)  # (c, 3, 2), exactly two finite per triangle
+    ok = np.isfinite(ends[..., 0])
+    keep = ok.sum(axis=1) == 2
+    pairs = ends[keep][ok[keep]].reshape(-1, 2, 2)
+    if len(pairs) == 0:
+        return np.zeros((0, 2))
+    n = max(2, int(np.ceil(np.linalg.norm(pairs[:, 1] - pairs[:, 0], axis=1).max() / step)) + 1)
+    w = np.linspace(0.0, 1.0, n)[None, :, None]
+    return (pairs[:, :1] + w * (pairs[:, 1:] - pairs[:, :1])).reshape(-1, 2)
 
-    The outline is the xy projection of the points less than ``band`` above the table,
-    rasterised at ``cell``, dilated by ``close_radius`` (m), hole-filled, eroded back and by one
-    more cell so the added points stay inside the walls.
+
+def _footprint_points(
+    cloud: np.ndarray,
+    normals: np.ndarray,
+    table_z: float,
+    cell: float,
+    close_radius: float,
+) -> np.ndarray:
+    """Points on the table plane filling the object's footprint, which no camera sees.
+
+    The cloud and its mirror image below the table are meshed together by a coarse Poisson
+    solve; the surface then crosses the table plane smoothly where the object meets its
+    reflection, i.e. around the footprint. The insides of those section curves, rasterised at
+    ``cell``, closed by ``close_radius`` and eroded by one cell, are the footprint.
     """
-    low = points[points[:, 2] < table_z + band]
-    if len(low) < 3:
+    import open3d as o3d
+
+    coarse, coarse_n = voxel_downsample(cloud, 2.0 * cell, normals)
+    mirror = coarse * [1.0, 1.0, -1.0] + [0.0, 0.0, 2.0 * table_z]
+    pts = np.concatenate([coarse, mirror])
+    nrm = np.concatenate([coarse_n, coarse_n * [1.0, 1.0, -1.0]])
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+    pcd.normals = o3d.utility.Vector3dVector(nrm)
+    extent = float(np.ptp(pts, axis=0).max()) * 1.1
+    depth = int(np.clip(np.round(np.log2(extent / (2.0 * cell))), 5, 8))  # the section only
+    mesh, _ = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
+        pcd, depth=depth, scale=1.1, linear_fit=False, n_threads=1
+    )
+    section = _plane_section_points(
+        np.asarray(mesh.vertices), np.asarray(mesh.triangles, dtype=np.int64), table_z, 0.5 * cell
+    )
+    if len(section) < 3:
         return np.zeros((0, 3))
-    r = max(1, int(np.ceil(close_radius / cell)))
+    # The section curves are nearly closed; a small closing bridges their gaps without filling
+    # the (wider) gaps between parts, e.g. the turns of a coiled cable.
+    return _fill_outline(section, table_z, cell, close_radius)
+
+
+def _fill_outline(xy: np.ndarray, table_z: float, cell: float, close_radius: float) -> np.ndarray:
+    """Table points filling the region outlined by ``xy (k, 2)`` samples, one per ``cell``.
+
+    Rasterised, closed (dilate by ``close_radius``, fill holes, erode back; a plain closing
+    does not bridge gaps in one-cell-thin outlines) and eroded by one more cell.
+    """
+    r = int(np.ceil(close_radius / cell))
     pad = r + 2
-    lo = low[:, :2].min(axis=0) - pad * cell
-    ij = np.floor((low[:, :2] - lo) / cell).astype(np.int64)
+    lo = xy.min(axis=0) - pad * cell
+    ij = np.floor((xy - lo) / cell).astype(np.int64)
     grid = np.zeros(ij.max(axis=0) + pad + 1, dtype=bool)
     grid[ij[:, 0], ij[:, 1]] = True
-    yy, xx = np.mgrid[-r : r + 1, -r : r + 1]
-    disc = xx**2 + yy**2 <= r * r
-    # Dilate, fill, erode: a closing with the hole filling in the middle also bridges gaps in
-    # one-cell-thin outlines (a plain closing does not), then one more cell inward.
-    grid = ndimage.binary_fill_holes(ndimage.binary_dilation(grid, structure=disc))
-    grid = ndimage.binary_erosion(grid, structure=disc, border_value=1)
+    if r > 0:
+        yy, xx = np.mgrid[-r : r + 1, -r : r + 1]
+        disc = xx**2 + yy**2 <= r * r
+        grid = ndimage.binary_fill_holes(ndimage.binary_dilation(grid, structure=disc))
+        grid = ndimage.binary_erosion(grid, structure=disc, border_value=1)
+    else:
+        grid = ndimage.binary_fill_holes(grid)
     grid = ndimage.binary_erosion(grid)
     ii, jj = np.nonzero(grid)
-    xy = lo + (np.stack([ii, jj], axis=1) + 0.5) * cell
-    return np.column_stack([xy, np.full(len(xy), table_z)])
+    out = lo + (np.stack([ii, jj], axis=1) + 0.5) * cell
+    return np.column_stack([out, np.full(len(out), table_z)])
 
 
 def reconstruct_surface(
@@ -342,6 +407,7 @@ def reconstruct_surface(
     target_world: np.ndarray,
     params: ReconstructionParams = ReconstructionParams(),
     seed: int = 0,
+    bounds: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[Mesh, np.ndarray, np.ndarray]:
     """Crop, remove the table, downsample, orient, Poisson-mesh, trim and decimate a cloud.
 
@@ -352,6 +418,8 @@ def reconstruct_surface(
         target_world: ``(3,)`` centre of the workspace crop, m.
         params: settings.
         seed: RANSAC seed.
+        bounds: ``(lo (3,), hi (3,))`` world box to crop to instead of the disc around the
+            target (e.g. an object outline grown by a margin; it must reach below the table).
 
     Returns:
         ``(mesh, cloud (c, 3), normals (c, 3))``; the mesh is watertight, world frame.
@@ -361,10 +429,13 @@ def reconstruct_surface(
     """
     import open3d as o3d
 
-    keep = crop_to_workspace(
-        points, target_world, table_height=table_height, radius=params.workspace_radius,
-        height=params.workspace_height,
-    )  # fmt: skip
+    if bounds is None:
+        keep = crop_to_workspace(
+            points, target_world, table_height=table_height, radius=params.workspace_radius,
+            height=params.workspace_height,
+        )  # fmt: skip
+    else:
+        keep = np.all((points >= bounds[0]) & (points <= bounds[1]), axis=1)
     points, view_points = points[keep], view_points[keep]
     if len(points) < 100:
         raise PerceptionError(f"only {len(points)} points in the workspace; is the object seen?")
@@ -384,43 +455,39 @@ def reconstruct_surface(
     flip = np.einsum("ij,ij->i", normals, views - cloud) < 0
     normals[flip] *= -1.0  # toward the camera that saw the point = outward
 
-    pts, nrm = cloud, normals
+    table_z = -plane[3]
+    attempts = [np.zeros((0, 3))]
     if params.close_bottom:
-        table_z = -plane[3]
-        bottom = _footprint_points(
-            cloud, table_z, params.footprint_band, params.voxel_size, params.footprint_closing
+        attempts = [
+            _footprint_points(cloud, normals, table_z, params.voxel_size, params.section_closing)
+        ]
+        # Fallback when the section misses a part: everything low over the table is bottom.
+        attempts.append(
+            np.concatenate(
+                [
+                    attempts[0],
+                    _projection_footprint(
+                        cloud,
+                        table_z,
+                        params.fallback_height,
+                        params.voxel_size,
+                        params.section_closing,
+                    ),
+                ]
+            )
         )
+    for bottom in attempts:
         pts = np.concatenate([cloud, bottom])
         nrm = np.concatenate([normals, np.tile([0.0, 0.0, -1.0], (len(bottom), 1))])
-
-    depth = params.poisson_depth
-    if depth is None:
-        extent = float(np.ptp(pts, axis=0).max()) * 1.1
-        depth = int(np.clip(np.ceil(np.log2(extent / params.voxel_size)), 6, 10))
-    full = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
-    full.normals = o3d.utility.Vector3dVector(nrm)
-    poisson, density_o3d = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
-        full,
-        depth=depth,
-        scale=1.1,
-        linear_fit=False,
-        n_threads=1,  # deterministic
-    )
-    V = np.asarray(poisson.vertices).copy()
-    F = np.asarray(poisson.triangles, dtype=np.int64).copy()
-    density = np.asarray(density_o3d, dtype=np.float64)
-    if params.density_quantile > 0:
-        # Trim only low-density vertices away from the data: on a complete capture those are
-        # Poisson's extrapolated blobs, and the surface over the data stays closed.
-        low = density < np.quantile(density, params.density_quantile)
-        far = cKDTree(pts).query(V)[0] > 3.0 * params.voxel_size
-        drop = low & far
-        if drop.any():
-            F = F[~drop[F].any(axis=1)]
-    V, F = _clean_closed(V, F, fill_holes=True)
-    decimated = o3d.geometry.TriangleMesh(
+        V, F = _poisson_closed(pts, nrm, params)
+        if len(F) and Mesh(V.copy(), F.copy(), validate=False).is_watertight:
+            break
+    dense = o3d.geometry.TriangleMesh(
         o3d.utility.Vector3dVector(V), o3d.utility.Vector3iVector(F.astype(np.int32))
-    ).simplify_quadric_decimation(
+    )
+    while len(dense.vertices) < params.target_vertices:  # thin objects: too few to decimate
+        dense = dense.subdivide_midpoint(number_of_iterations=1)
+    decimated = dense.simplify_quadric_decimation(
         target_number_of_triangles=max(4, 2 * params.target_vertices - 4)  # closed: F = 2V - 4
     )
     V, F = _clean_closed(
@@ -430,6 +497,52 @@ def reconstruct_surface(
     if len(F) == 0 or not out.is_watertight:
         raise PerceptionError("the reconstructed surface is not closed; add views or lower trims")
     return out, cloud, normals
+
+
+def _poisson_closed(
+    pts: np.ndarray, nrm: np.ndarray, params: ReconstructionParams
+) -> tuple[np.ndarray, np.ndarray]:
+    """Screened Poisson surface of an oriented cloud, cleaned and density-trimmed."""
+    import open3d as o3d
+
+    depth = params.poisson_depth
+    if depth is None:
+        extent = float(np.ptp(pts, axis=0).max()) * 1.1
+        depth = int(np.clip(np.round(np.log2(extent / (1.5 * params.voxel_size))), 6, 10))
+    full = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+    full.normals = o3d.utility.Vector3dVector(nrm)
+    poisson, density_o3d = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
+        full,
+        depth=depth,
+        scale=1.1,
+        linear_fit=False,
+        n_threads=1,  # deterministic
+    )
+    Vp = np.asarray(poisson.vertices).copy()
+    Fp = np.asarray(poisson.triangles, dtype=np.int64).copy()
+    density = np.asarray(density_o3d, dtype=np.float64)
+    V, F = _clean_closed(Vp, Fp)
+    if params.density_quantile > 0 and len(Vp):
+        # Trim low-density vertices far from the data (Poisson's extrapolated blobs); the
+        # surface bridging unseen parts near the data is kept, so the mesh stays closed. If
+        # trimming opens holes that cannot be filled, the untrimmed surface is used.
+        low = density < np.quantile(density, params.density_quantile)
+        far = cKDTree(pts).query(Vp)[0] > params.trim_distance
+        if (low & far).any():
+            Vt, Ft = _clean_closed(Vp, Fp[~(low & far)[Fp].any(axis=1)], fill_holes=True)
+            if Mesh(Vt.copy(), Ft.copy(), validate=False).is_watertight:
+                V, F = Vt, Ft
+    return V, F
+
+
+def _projection_footprint(
+    cloud: np.ndarray, table_z: float, height: float, cell: float, close_radius: float
+) -> np.ndarray:
+    """Table points under every part of the cloud lower than ``height`` above the table."""
+    low = cloud[cloud[:, 2] < table_z + height]
+    if len(low) < 3:
+        return np.zeros((0, 3))
+    return _fill_outline(low[:, :2], table_z, cell, close_radius)
 
 
 def _clean_closed(
@@ -445,7 +558,7 @@ def _clean_closed(
     if fill_holes and not mesh.is_watertight:
         trimesh.repair.fill_holes(mesh)
     trimesh.repair.fix_normals(mesh)  # consistent winding, outward (positive volume)
-    return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
+    return np.array(mesh.vertices, dtype=np.float64), np.array(mesh.faces, dtype=np.int64)
 
 
 # -- measurement ------------------------------------------------------------------------------
@@ -563,7 +676,10 @@ def capture_views(
     robot: Robot | None = None,
     rng: np.random.Generator | None = None,
 ) -> tuple[DepthView, ...]:
-    """Render the wrist camera at ``params.n_views`` reachable viewpoints around the target.
+    """Render the wrist camera at ``params.n_views`` reachable viewpoints around the target(s).
+
+    ``target_world`` is one point ``(3,)`` or several ``(t, 3)``; the candidate views of all
+    targets are interleaved so long objects are seen along their whole length.
 
     Each candidate camera pose is tried at a few rolls about the optical axis; the first with a
     converged, collision-free IK solution is used. The arm is set to that solution (forward
@@ -592,12 +708,16 @@ def capture_views(
     T_cam_tool = np.linalg.inv(T_tool_cam)
     width, height = (int(x) for x in m.cam_resolution[cam])
     K = intrinsics(width, height, float(m.cam_fovy[cam]))
+    targets = np.atleast_2d(np.asarray(target_world, dtype=np.float64))
+    per_target = [view_candidates(t, params) for t in targets]
+    # Interleave the targets' farthest-point orders, so any prefix covers every target.
+    candidates = [c[k] for k in range(max(map(len, per_target))) for c in per_target if k < len(c)]
     renderer = mujoco.Renderer(m, height=height, width=width)
     off = (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION)
     q_home = scene.q
     views: list[DepthView] = []
     try:
-        for T_world_cam in view_candidates(target_world, params):
+        for T_world_cam in candidates:
             q = None
             for roll in (0.0, np.pi, np.pi / 2, -np.pi / 2):
                 res = robot.ik(T_world_cam @ _rotz(roll) @ T_cam_tool, q0=q_home)
@@ -645,6 +765,45 @@ def _camera_pose(data, cam: int) -> np.ndarray:  # type: ignore[no-untyped-def]
     return T
 
 
+def object_points(scene: Scene) -> np.ndarray:
+    """``(k, 3)`` world corners of the bounding boxes of the object's collision geoms, m.
+
+    A coarse outline from the simulator (like a detector's box), used only to aim the camera.
+    """
+    m, d = scene.model, scene.data
+    corners = []
+    for g in scene.object_geoms:
+        centre, half = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
+        local = centre + _CUBE * half
+        corners.append(local @ d.geom_xmat[g].reshape(3, 3).T + d.geom_xpos[g])
+    if not corners:
+        raise PerceptionError("the scene has no object to capture")
+    return np.concatenate(corners)
+
+
+_CUBE = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
+
+
+def view_targets(points: np.ndarray, *, spacing: float = 0.25) -> np.ndarray:
+    """``(t, 3)`` look-at points spread along the major horizontal axis of an outline.
+
+    One target per ``spacing`` (m) of length, at half the outline's height.
+    """
+    xy = points[:, :2]
+    centre = 0.5 * (xy.min(axis=0) + xy.max(axis=0))
+    _, _, vt = np.linalg.svd(xy - xy.mean(axis=0), full_matrices=False)
+    axis = vt[0]
+    s = (xy - centre) @ axis
+    n = max(1, int(np.ceil((s.max() - s.min()) / spacing)))
+    along = (
+        np.linspace(s.min(), s.max(), n + 2)[1:-1]
+        if n > 1
+        else np.array([0.5 * (s.min() + s.max())])
+    )
+    z = 0.5 * (points[:, 2].min() + points[:, 2].max())
+    return np.column_stack([centre + along[:, None] * axis, np.full(n, z)])
+
+
 def capture_and_reconstruct(
     scene: Scene,
     *,
@@ -659,7 +818,8 @@ def capture_and_reconstruct(
 
     Args:
         scene: a scene with an object (the object is not moved).
-        target_world: ``(3,)`` point to look at; default 5 cm above the object's frame origin.
+        target_world: ``(3,)`` point or ``(t, 3)`` points to look at; default: points spread
+            along the object's collision outline (:func:`object_points`, :func:`view_targets`).
         table_height: table z; default :data:`fmgrasp_env.scene.TABLE_TOP_Z`.
         capture: viewpoints and depth noise.
         reconstruction: cloud and mesh settings.
@@ -669,12 +829,26 @@ def capture_and_reconstruct(
     from fmgrasp_env.scene import TABLE_TOP_Z
 
     table = TABLE_TOP_Z if table_height is None else float(table_height)
-    if target_world is None:
-        target_world = scene.T_world_object()[:3, 3] + np.array([0.0, 0.0, 0.05])
-    target = np.asarray(target_world, dtype=np.float64)
-    rng = np.random.default_rng(seed) if seed is not None else None
     t0 = time.perf_counter()
-    views = capture_views(scene, target_world=target, params=capture, robot=robot, rng=rng)
+    bounds = None
+    if target_world is None:
+        outline = object_points(scene)
+        targets = view_targets(outline, spacing=capture.target_spacing)
+        # Crop to the outline grown by a margin (keeps the table around it for RANSAC and
+        # keeps the robot's own links out).
+        margin = np.array([reconstruction.crop_margin] * 2 + [0.0])
+        bounds = (
+            np.r_[outline[:, :2].min(axis=0) - margin[:2], table - 0.05],
+            np.r_[outline[:, :2].max(axis=0) + margin[:2], outline[:, 2].max() + 0.03],
+        )
+    else:
+        targets = np.atleast_2d(np.asarray(target_world, dtype=np.float64))
+    centre = targets.mean(axis=0)
+    radius = reconstruction.workspace_radius + float(
+        np.linalg.norm(targets[:, :2] - centre[:2], axis=1).max()
+    )
+    rng = np.random.default_rng(seed) if seed is not None else None
+    views = capture_views(scene, target_world=targets, params=capture, robot=robot, rng=rng)
     t1 = time.perf_counter()
     pts, eyes = [], []
     for v in views:
@@ -682,20 +856,24 @@ def capture_and_reconstruct(
             v.depth, v.K, v.T_world_cam, min_depth=capture.min_depth,
             max_depth=capture.max_depth, stride=capture.pixel_stride,
         )  # fmt: skip
-        p = p[
-            crop_to_workspace(
-                p,
-                target,
-                table_height=table,
-                radius=reconstruction.workspace_radius,
-                height=reconstruction.workspace_height,
-            )
-        ]
+        if bounds is None:
+            p = p[
+                crop_to_workspace(
+                    p,
+                    centre,
+                    table_height=table,
+                    radius=radius,
+                    height=reconstruction.workspace_height,
+                )
+            ]
+        else:
+            p = p[np.all((p >= bounds[0]) & (p <= bounds[1]), axis=1)]
         pts.append(p)
         eyes.append(np.broadcast_to(v.T_world_cam[:3, 3], p.shape))
     mesh, cloud, normals = reconstruct_surface(
-        np.concatenate(pts), np.concatenate(eyes), table_height=table, target_world=target,
-        params=reconstruction, seed=0 if seed is None else int(seed),
+        np.concatenate(pts), np.concatenate(eyes), table_height=table, target_world=centre,
+        params=dataclasses.replace(reconstruction, workspace_radius=radius),
+        seed=0 if seed is None else int(seed), bounds=bounds,
     )  # fmt: skip
     t2 = time.perf_counter()
     return PerceptionResult(mesh, cloud, normals, views, t1 - t0, t2 - t1)

@@ -214,3 +214,69 @@ def test_simulated_capture_is_deterministic_without_noise(box_reconstruction):
     again = capture_and_reconstruct(scene)
     assert np.array_equal(again.mesh.vertices, result.mesh.vertices)
     assert np.array_equal(again.cloud, result.cloud)
+
+
+def test_view_targets_follow_a_long_object():
+    from fmgrasp_env.perception import view_targets
+
+    # Corners of a 70 cm x 3 cm bar lying along a diagonal.
+    u = np.array([np.cos(0.5), np.sin(0.5)])
+    s = np.array([-0.35, 0.35])
+    xy = np.concatenate([s[:, None] * u + w * np.array([-u[1], u[0]]) for w in (-0.015, 0.015)])
+    pts = np.column_stack([xy + np.array([0.55, 0.0]), np.tile([0.0, 0.02], 2)])
+    t = view_targets(pts, spacing=0.25)
+    assert len(t) == 3
+    along = (t[:, :2] - [0.55, 0.0]) @ u
+    across = (t[:, :2] - [0.55, 0.0]) @ np.array([-u[1], u[0]])
+    assert np.allclose(across, 0.0, atol=1e-9) and np.ptp(along) > 0.3
+    assert np.allclose(t[:, 2], 0.01)
+    assert len(view_targets(pts * np.array([0.2, 0.2, 1.0]))) == 1
+
+
+def test_footprint_of_a_box_fills_its_bottom():
+    from fmgrasp_env.perception import _footprint_points
+
+    # Walls and top of a 6 x 4 x 5 cm box, seen from outside; the bottom is never seen.
+    box = trimesh.creation.box((0.06, 0.04, 0.05))
+    box.apply_translation([0.5, 0.0, 0.025])
+    pts, face = trimesh.sample.sample_surface_even(box, 8000, seed=0)
+    normals = np.asarray(box.face_normals)[face]
+    seen = np.asarray(pts)[:, 2] > 0.003
+    bottom = _footprint_points(np.asarray(pts)[seen], normals[seen], 0.0, 0.002, 0.004)
+    assert np.allclose(bottom[:, 2], 0.0)
+    inside = (np.abs(bottom[:, 0] - 0.5) <= 0.03) & (np.abs(bottom[:, 1]) <= 0.02)
+    assert inside.mean() > 0.97
+    # It covers most of the 24 cm^2 footprint (one 2 mm cell per point).
+    assert len(bottom) * 0.002**2 == pytest.approx(0.06 * 0.04, rel=0.2)
+
+
+def _dataset_object(family):
+    try:
+        from fmgrasp_env import dataset
+
+        obj = dataset.load_object(family, 0)
+    except Exception as exc:  # the dataset lands separately
+        pytest.skip(f"dataset object {family} unavailable: {exc}")
+    if not obj.hull_paths:
+        pytest.skip(f"dataset object {family} has no collision hulls yet")
+    return obj
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("family", ["teddy", "cable", "pipe", "pliers"])
+def test_dataset_object_reconstruction_within_2mm(family):
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from fmgrasp_env.perception import capture_and_reconstruct
+    from fmgrasp_env.scene import build_scene
+
+    obj = _dataset_object(family)
+    T = np.eye(4)
+    T[:3, 3] = [0.55, 0.0, 0.0]
+    result = capture_and_reconstruct(build_scene(obj, T_world_object=T))
+    V = obj.mesh.vertices + T[:3, 3]
+    c = chamfer_distance(result.mesh.vertices, result.mesh.faces, V, obj.mesh.faces)
+    assert result.mesh.is_watertight
+    assert c.mean < 0.002
+    rec_to_gt, dist = map_to_ground_truth(result.mesh.vertices, V, obj.mesh.faces)
+    assert np.median(dist) < 0.002
+    assert len(np.unique(rec_to_gt)) > 0.3 * obj.mesh.n_vertices
