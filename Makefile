@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml scripts/system_deps.sh
 setup: $(STAMP)
 
 demo: setup
-	$(PY) -m fmgrasp_env demo
+	$(PY) -m fmgrasp_env demo --out results/demo
 
 lint: setup
 	$(PY) -m ruff check .

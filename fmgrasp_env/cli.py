@@ -9,6 +9,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from correspondence import CorrespondenceError
 from fmgrasp_env.errors import FMGraspError
@@ -92,20 +93,165 @@ def _regions(args: argparse.Namespace) -> int:
     return 0
 
 
-def _demo(args: argparse.Namespace) -> int:
+def _evaluate(args: argparse.Namespace) -> int:
+    from fmgrasp_env import evaluate as ev
+    from fmgrasp_env.policies import POLICIES
+
+    _check_choices("policy", args.policies, POLICIES)
+    _check_objects(args.objects)
+    specs = ev.trial_specs(
+        args.policies,
+        args.objects,
+        args.configs,
+        args.trials,
+        base_seed=args.seed,
+        depth_noise=args.depth_noise,
+    )
+    return _run_and_report(args, specs, sweep=False)
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from fmgrasp_env import evaluate as ev
+    from fmgrasp_env.policies import POLICIES
+
+    _check_choices("policy", args.policies, POLICIES)
+    _check_objects([args.object])
+    if any(not 0.0 <= m <= 1.0 for m in args.magnitudes):
+        raise FMGraspError(f"magnitudes must lie in [0, 1], got {args.magnitudes}")
+    specs = ev.trial_specs(
+        args.policies,
+        [args.object],
+        trials=args.trials,
+        magnitudes=args.magnitudes,
+        base_seed=args.seed,
+    )
+    return _run_and_report(args, specs, sweep=True)
+
+
+def _check_choices(what: str, values, valid) -> None:
+    bad = [v for v in values if v not in valid]
+    if bad:
+        raise FMGraspError(f"unknown {what} {', '.join(bad)}; valid: {', '.join(valid)}")
+
+
+def _check_objects(objects) -> None:
     from fmgrasp_env import dataset
 
-    n = 0
-    for name in dataset.FAMILIES:
-        for k in dataset.CONFIGS:
-            obj = dataset.load_object(name, k)
-            n += 1
-            if not obj.hull_paths:
-                raise FMGraspError(
-                    f"{obj.name} has no collision hulls; run `fmgrasp dataset build`"
-                )
+    _check_choices("object", objects, dataset.FAMILIES)
+
+
+def _run_and_report(args: argparse.Namespace, specs, *, sweep: bool) -> int:
+    import time
+
+    from fmgrasp_env import evaluate as ev
+
+    out = Path(args.out)
+    t0 = time.perf_counter()
+    rows = ev.run_trials(
+        specs,
+        out,
+        jobs=args.jobs,
+        ray_address=args.ray,
+        perception=args.perception,
+        video_dir=args.video,
+    )
+    keys = {s.key for s in specs}
+    mine = [r for r in rows if ev._row_key(r) in keys]
+    ev.write_table(mine, out / "table.md")
+    plots = ev.write_plots(mine, out)
+    if sweep:
+        plots.append(ev.write_sweep_plot(mine, out / "sweep.png"))
+    print(ev.summary(mine))
+    print(
+        f"{len(specs)} trials in {time.perf_counter() - t0:.0f} s -> {out / 'trials.csv'}, {out / 'table.md'}"
+    )
+    for p in plots:
+        print(f"plot: {p}")
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    """One FM trial on the teddy bear, end to end, with a video and a colour-transfer picture."""
+    import time
+
+    import gymnasium as gym
+
+    import fmgrasp_env  # noqa: F401
+    from fmgrasp_env import dataset, viz
+    from fmgrasp_env.policies import FunctionalMapPolicy
+
+    n = sum(
+        1 for f in dataset.FAMILIES for k in dataset.CONFIGS if dataset.load_object(f, k).hull_paths
+    )
     print(f"dataset ok: {n} configurations of {len(dataset.FAMILIES)} families")
-    return _dataset_show(argparse.Namespace(out=args.out))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    viz.render_contact_sheet(
+        [[dataset.load_object(f, k) for k in dataset.CONFIGS] for f in dataset.FAMILIES],
+        out / "dataset.png",
+    )
+    t0 = time.perf_counter()
+    env = gym.make("FMGrasp-v0", object="teddy", config=args.config)
+    base: Any = env.unwrapped
+    _, info = env.reset(seed=args.seed)
+    task = info["task"]
+    print(
+        f"teddy C{args.config}: {len(task.target_cloud)} cloud points from 15 wrist views, "
+        f"reconstructed {task.target_mesh.n_vertices} vertices in {base.timings['perception']:.1f} s; "
+        f"{len(task.grasp_model)} grasps on {task.grasp_model.region_name}"
+    )
+    policy = FunctionalMapPolicy(seed=args.seed)
+    grasp = policy.plan(task, base.reachable)
+    corr = policy.last_correspondence
+    print(
+        f"functional map: {corr.timings.get('total', sum(corr.timings.values())):.2f} s; region residual "
+        f"{1e3 * grasp.info['region_residual']:.1f} mm; contact error "
+        f"{1e3 * grasp.info['contact_error_before']:.1f} -> {1e3 * grasp.info['contact_error_after']:.1f} mm "
+        f"after re-planning; grasp #{grasp.info['grasp_index']} of the ranked list"
+    )
+    base.video_path = out / "trial.mp4"
+    _, reward, _, _, si = env.step(grasp.to_action())
+    src = task.source_mesh_world
+    gt_t2s = None
+    if task.ground_truth_source_to_target is not None:
+        from scipy.spatial import cKDTree
+
+        # The true map target -> source: nearest true target point of each reconstructed vertex.
+        true_pts = task.target_mesh.vertices[task.ground_truth_source_to_target]
+        gt_t2s = cKDTree(true_pts).query(task.target_mesh.vertices)[1]
+    viz.render_correspondence(
+        (src.vertices, src.faces),
+        (task.target_mesh.vertices, task.target_mesh.faces),
+        corr.target_to_source,
+        out / "correspondence.png",
+        ground_truth=gt_t2s,
+        title=f"teddy C0 -> reconstructed C{args.config}: functional-map colour transfer",
+    )
+    verdict = " / ".join(
+        f"{t} {'pass' if si[k] else 'FAIL'}"
+        for t, k in (("lift", "lift"), ("rotate", "rotation"), ("shake", "shake"), ("part", "part"))
+    )
+    print(
+        f"trial: {verdict}  (reward {reward:.0f}/4){'  ' + si['failure'] if si['failure'] else ''}"
+    )
+    print(
+        f"wrote {out / 'trial.mp4'}, {out / 'correspondence.png'}, {out / 'dataset.png'} "
+        f"in {time.perf_counter() - t0:.0f} s"
+    )
+    env.close()
+    return 0
+
+
+def _common_run_args(p: argparse.ArgumentParser, *, trials: int, out: str = "results") -> None:
+    p.add_argument("--trials", type=int, default=trials, help="seeds per target")
+    p.add_argument("--seed", type=int, default=0, help="first seed")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes")
+    p.add_argument(
+        "--ray", default=None, metavar="ADDRESS", help="run on Ray: auto, local or an address"
+    )
+    p.add_argument("--out", default=out)
+    p.add_argument("--video", default=None, metavar="DIR", help="save an MP4 per trial")
+    p.add_argument("--perception", default="reconstruct", choices=["reconstruct", "true"])
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -141,8 +287,33 @@ def _parser() -> argparse.ArgumentParser:
     )
     r.set_defaults(func=_regions)
 
-    d = sub.add_parser("demo", help="the `make demo` job")
-    d.add_argument("--out", default="results/dataset.png")
+    e = sub.add_parser(
+        "evaluate", help="the paper's experiment: policies x objects x configs x trials"
+    )
+    e.add_argument("--policies", nargs="+", default=["fm", "cpd", "icp", "oracle"])
+    e.add_argument("--objects", nargs="+", default=["cable", "teddy", "pipe", "pliers"])
+    e.add_argument("--configs", nargs="+", type=int, default=[1, 2, 3, 4])
+    _common_run_args(e, trials=3)
+    e.add_argument(
+        "--depth-noise", action="store_true", help="noisy wrist depth (reported separately)"
+    )
+    e.set_defaults(func=_evaluate)
+
+    w = sub.add_parser(
+        "sweep", help="success against deformation magnitude (sampled configurations)"
+    )
+    w.add_argument("--object", default="cable")
+    w.add_argument("--magnitudes", nargs="+", type=float, default=[0.0, 0.25, 0.5, 0.75, 1.0])
+    w.add_argument("--policies", nargs="+", default=["fm", "cpd", "icp", "oracle"])
+    _common_run_args(w, trials=5, out="results/sweep")
+    w.set_defaults(func=_sweep)
+
+    d = sub.add_parser(
+        "demo", help="the `make demo` job: one FM trial on the teddy bear, end to end"
+    )
+    d.add_argument("--out", default="results/demo")
+    d.add_argument("--config", type=int, default=2)
+    d.add_argument("--seed", type=int, default=0)
     d.set_defaults(func=_demo)
     return p
 

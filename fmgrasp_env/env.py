@@ -19,6 +19,7 @@ from __future__ import annotations
 import functools
 import os
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -103,6 +104,11 @@ class FMGraspEnv(gym.Env):
         mass, friction: of a custom object (kg, coefficient).
         weights: reward weights for (lift, rotate, shake, part).
         video_path: if set, the next ``step`` records its whole trial to this MP4.
+        depth_noise: wrist-depth noise on (a Kinect-like model: 1 mm + 2.5 mm/m² Gaussian,
+            1 mm quantisation) for ``perception="reconstruct"``.
+
+    ``reset(options=...)`` accepts ``config`` (1..4) or ``magnitude`` (a new configuration drawn
+    by :func:`fmgrasp_env.dataset.sample_configuration` with that deformation magnitude).
     """
 
     metadata = {  # noqa: RUF012  (Gymnasium declares it as a class attribute)
@@ -127,6 +133,7 @@ class FMGraspEnv(gym.Env):
         friction: float = 0.8,
         weights: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0),
         video_path: str | os.PathLike[str] | None = None,
+        depth_noise: bool = False,
     ) -> None:
         if perception not in PERCEPTION_MODES:
             raise UnknownObjectError(
@@ -154,6 +161,11 @@ class FMGraspEnv(gym.Env):
         self.render_mode = render_mode
         self.weights = tuple(float(w) for w in weights)
         self.video_path = video_path
+        self.depth_noise = bool(depth_noise)
+        # Same seed, same scene, same views: perception results are memoised per (target, seed)
+        # so that comparing policies on one trial pays for the capture once.
+        self._perception_cache: dict[tuple, tuple[Mesh, np.ndarray, np.ndarray]] = {}
+        self._sampled: dict[tuple[float, int], Any] = {}
         self.observation_space = spaces.Dict(
             {
                 "points": spaces.Box(-np.inf, np.inf, (n_points, 3), np.float32),
@@ -196,12 +208,20 @@ class FMGraspEnv(gym.Env):
 
         options = dict(options or {})
         config = int(options.get("config", self.config))
+        magnitude = options.get("magnitude")
         self._check_config(config)
         t0 = time.perf_counter()
         gm = self._grasp_model()
         t_plan = time.perf_counter() - t0
-        target = self._custom.target if self.custom else dataset.load_object(self.family, config)
+        if self.custom:
+            target = self._custom.target
+        elif magnitude is not None:
+            config = -1
+            target = self._sampled_target(float(magnitude), int(self.np_random.integers(1 << 31)))
+        else:
+            target = dataset.load_object(self.family, config)
         self._target = target
+        key = (config, None if magnitude is None else float(magnitude), seed, self.depth_noise)
         self._scene = build_scene(target, rng=self.np_random)
         self._robot = Robot(self._scene)
         if self._renderer is not None:
@@ -210,13 +230,24 @@ class FMGraspEnv(gym.Env):
         T_world_object = self._scene.T_world_object()
         true_world = _transform(T_world_object, target.mesh.vertices)
         t1 = time.perf_counter()
-        if self.perception == "reconstruct":
-            from fmgrasp_env.perception import capture_and_reconstruct
+        perception_seed = int(self.np_random.integers(1 << 31))
+        if self.perception == "reconstruct" and seed is not None and key in self._perception_cache:
+            mesh, cloud, normals = self._perception_cache[key]
+        elif self.perception == "reconstruct":
+            from fmgrasp_env.perception import CaptureParams, DepthNoise, capture_and_reconstruct
 
+            noise = DepthNoise(0.001, 0.0025, 0.001) if self.depth_noise else DepthNoise()
             rec = capture_and_reconstruct(
-                self._scene, robot=self._robot, seed=int(self.np_random.integers(1 << 31))
+                self._scene,
+                robot=self._robot,
+                seed=perception_seed,
+                capture=CaptureParams(noise=noise),
             )
             mesh, cloud, normals = rec.mesh, rec.cloud, rec.normals
+            if seed is not None:
+                if len(self._perception_cache) >= 8:
+                    self._perception_cache.pop(next(iter(self._perception_cache)))
+                self._perception_cache[key] = (mesh, cloud, normals)
         else:
             mesh = target.mesh.copy_with(true_world, name=f"{self.family}_target")
             cloud, normals = _sample_surface(mesh, max(self.n_points, 4096), self.np_random)
@@ -242,6 +273,18 @@ class FMGraspEnv(gym.Env):
         obs = self._observation(cloud, normals)
         info = {"task": self.task, "config": config, "T_world_object": T_world_object}
         return obs, info
+
+    def _sampled_target(self, magnitude: float, seed: int) -> Any:
+        import tempfile
+
+        k = (magnitude, seed)
+        if k not in self._sampled:
+            hull_dir = Path(tempfile.mkdtemp(prefix=f"fmgrasp_{self.family}_"))
+            obj = dataset.sample_configuration(self.family, magnitude, seed, hull_dir=hull_dir)
+            mesh_path = hull_dir / "surface.obj"
+            obj.mesh.save(mesh_path)
+            self._sampled[k] = replace(obj, mesh_path=mesh_path)
+        return self._sampled[k]
 
     def _ground_truth(
         self, gm: GraspModel, mesh: Mesh, true_world: np.ndarray

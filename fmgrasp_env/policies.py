@@ -135,6 +135,8 @@ class _MatchPolicy(CorrespondencePolicy):
     ) -> None:
         super().__init__(replan=replan, seed=seed)
         self.match_options = match_options
+        #: The :class:`correspondence.Correspondence` of the last :meth:`plan` (for pictures).
+        self.last_correspondence: Any = None
 
     def source_to_target(self, task: GraspTask) -> tuple[np.ndarray, dict[str, float]]:
         import correspondence as cr
@@ -142,6 +144,7 @@ class _MatchPolicy(CorrespondencePolicy):
         res = cr.match(
             task.source_mesh_world, task.target_mesh, method=self.method, **self.match_options
         )
+        self.last_correspondence = res
         return np.asarray(res.source_to_target, dtype=np.int64), dict(res.timings)
 
 

@@ -4,10 +4,18 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
-__all__ = ["PART_COLOURS", "draw_mesh", "render_contact_sheet"]
+__all__ = [
+    "PART_COLOURS",
+    "draw_mesh",
+    "position_colours",
+    "render_contact_sheet",
+    "render_correspondence",
+    "video_strip",
+]
 
 #: Categorical colours for part labels (tab10 without grey).
 PART_COLOURS = np.array(
@@ -119,3 +127,66 @@ def render_contact_sheet(
     fig.subplots_adjust(left=0.0, right=n_cols / (n_cols + 0.55), top=0.95, bottom=0.02, wspace=0.0)
     fig.savefig(out_png, dpi=dpi)
     plt.close(fig)
+
+
+def position_colours(vertices: np.ndarray) -> np.ndarray:
+    """``(n, 3)`` RGB from each vertex's position normalised to the bounding box."""
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    return 0.15 + 0.85 * (vertices - lo) / np.maximum(hi - lo, 1e-12)
+
+
+def render_correspondence(
+    source: tuple[np.ndarray, np.ndarray],
+    target: tuple[np.ndarray, np.ndarray],
+    target_to_source: np.ndarray,
+    out_png: str | os.PathLike[str],
+    *,
+    ground_truth: np.ndarray | None = None,
+    title: str = "",
+) -> None:
+    """Colour transfer: the source coloured by position, the target by its matched source colour.
+
+    Args:
+        source: source ``(vertices, faces)``.
+        target: target ``(vertices, faces)``.
+        target_to_source: ``(n_target,)`` matched source vertex of each target vertex.
+        out_png: destination.
+        ground_truth: optional ``(n_target,)`` true map, drawn as a third panel.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colours = position_colours(source[0])
+    panels = [
+        ("source X", source, colours),
+        ("target Y, matched colours", target, colours[target_to_source]),
+    ]
+    if ground_truth is not None:
+        panels.append(("target Y, true colours", target, colours[ground_truth]))
+    fig = plt.figure(figsize=(4.2 * len(panels), 4.2))
+    for i, (name, (v, f), c) in enumerate(panels):
+        ax = fig.add_subplot(1, len(panels), i + 1, projection="3d")
+        draw_mesh(ax, v, f, c, elev=25.0, azim=-60.0)
+        ax.set_title(name, fontsize=10)
+    if title:
+        fig.suptitle(title, fontsize=11)
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=110)
+    plt.close(fig)
+
+
+def video_strip(video: str | os.PathLike[str], out_png: str | os.PathLike[str], n: int = 6) -> int:
+    """``n`` evenly spaced frames of an MP4 side by side in one PNG; returns the frame count."""
+    import imageio.v2 as imageio
+
+    reader: Any = imageio.get_reader(str(video))
+    frames = [np.asarray(f) for f in reader]
+    reader.close()
+    if not frames:
+        return 0
+    idx = np.linspace(0, len(frames) - 1, n).round().astype(int)
+    strip = np.concatenate([frames[i][::2, ::2] for i in idx], axis=1)
+    imageio.imwrite(str(out_png), strip)
+    return len(frames)
