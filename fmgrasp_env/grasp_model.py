@@ -170,7 +170,7 @@ def build_grasp_model(
     params: LoCoMoParams = DEFAULT_PARAMS,
     gripper: GripperGeometry = PG70,
     region_name: str = "",
-    weight_by_com: bool = True,
+    weight_by_com: bool = False,
 ) -> GraspModel:
     """Plan LoCoMo grasps on the whole source mesh and keep those inside the region.
 
@@ -188,6 +188,9 @@ def build_grasp_model(
         region_name: label stored with the model.
         weight_by_com: weight the LoCoMo score by the lever of gravity about the closing axis,
             with the mesh's uniform-density centre of mass (see ``LoCoMoParams.com_scale``).
+            Off by default: in the simulator the pure LoCoMo ranking's best feasible grasp
+            passes lift, rotation and shake on every family's default region, while the
+            weighting prefers pinching the cable plug end to end, which turns in the pads.
 
     Raises:
         EmptyRegionError: the region is empty or no collision-free grasp fits in it.
