@@ -12,7 +12,7 @@ $(STAMP): pyproject.toml scripts/system_deps.sh
 	bash scripts/system_deps.sh
 	test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e ".[dev,bench]"
+	$(PY) -m pip install -q -e ".[dev,bench,ray]"
 	touch $(STAMP)
 
 setup: $(STAMP)

@@ -1,0 +1,120 @@
+"""The evaluation loop: rows, resumability, parallel and Ray runs agree, reports are written."""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+
+import pytest
+
+from fmgrasp_env import evaluate as ev
+
+FIELDS_THAT_MUST_MATCH = ("lift", "rotate", "shake", "part", "failure", "grasps_tried", "sim_time")
+
+
+def _specs():
+    return ev.trial_specs(["oracle", "icp"], ["pliers"], configs=[1], trials=2)
+
+
+@pytest.fixture(scope="module")
+def serial(tmp_path_factory):
+    out = tmp_path_factory.mktemp("serial")
+    rows = ev.run_trials(_specs(), out, jobs=1, perception="true", progress=False)
+    return out, rows
+
+
+def test_rows_are_complete_and_causes_attributed(serial):
+    _, rows = serial
+    assert len(rows) == 4
+    assert set(rows[0]) == set(ev.COLUMNS)
+    for r in rows:
+        assert r["object"] == "pliers" and r["config"] == "1"
+        assert r["cause"] in ("none", "ik", "correspondence", "planning/physics")
+        passed = [r[t] == "1" for t in ("lift", "rotate", "shake")]
+        # The protocol stops at the first failure: a later test never passes after an earlier fails.
+        assert passed == sorted(passed, reverse=True)
+        assert (r["cause"] == "none") == all(
+            r[t] == "1" for t in ("lift", "rotate", "shake", "part")
+        )
+    oracle = [r for r in rows if r["policy"] == "oracle"]
+    assert all(r["lift"] == "1" for r in oracle), oracle
+
+
+def test_resume_skips_finished_trials(serial):
+    out, rows = serial
+    before = (out / "trials.csv").read_text()
+    again = ev.run_trials(_specs(), out, jobs=1, perception="true", progress=False)
+    assert len(again) == len(rows)
+    assert (out / "trials.csv").read_text() == before
+
+
+def test_parallel_jobs_give_the_same_rows(serial, tmp_path):
+    _, rows = serial
+    par = ev.run_trials(_specs(), tmp_path, jobs=2, perception="true", progress=False)
+    key = lambda r: (r["policy"], r["seed"])  # noqa: E731
+    for a, b in zip(sorted(rows, key=key), sorted(par, key=key), strict=True):
+        assert {f: a[f] for f in FIELDS_THAT_MUST_MATCH} == {
+            f: b[f] for f in FIELDS_THAT_MUST_MATCH
+        }
+
+
+def test_ray_local_instance_gives_the_same_rows(serial, tmp_path):
+    pytest.importorskip("ray")
+    _, rows = serial
+    ray_rows = ev.run_trials(
+        _specs(), tmp_path, ray_address="local", jobs=2, perception="true", progress=False
+    )
+    key = lambda r: (r["policy"], r["seed"])  # noqa: E731
+    for a, b in zip(sorted(rows, key=key), sorted(ray_rows, key=key), strict=True):
+        assert {f: a[f] for f in FIELDS_THAT_MUST_MATCH} == {
+            f: b[f] for f in FIELDS_THAT_MUST_MATCH
+        }
+
+
+def test_reports_table_and_plots(serial):
+    out, rows = serial
+    text = ev.write_table(rows, out / "table.md")
+    assert "| pliers | C1 |" in text and "| oracle |" in text
+    assert "31.25 / 18.75 / 12.5 / 31.25" in text  # the paper's ICP totals beside ours
+    paths = ev.write_plots(rows, out)
+    assert all(p.stat().st_size > 10_000 for p in paths)
+
+
+def test_cli_rejects_unknown_policy_with_one_line(tmp_path):
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "fmgrasp_env",
+            "evaluate",
+            "--policies",
+            "magic",
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        "fmgrasp: error: unknown policy magic; valid: fm, cpd, icp, oracle"
+    ]
+
+
+def test_csv_is_readable_by_a_person(serial):
+    out, _ = serial
+    with open(out / "trials.csv", newline="") as fh:
+        header = next(csv.reader(fh))
+    assert header[:9] == [
+        "object",
+        "config",
+        "magnitude",
+        "policy",
+        "seed",
+        "lift",
+        "rotate",
+        "shake",
+        "part",
+    ]
