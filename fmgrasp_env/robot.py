@@ -27,7 +27,9 @@ __all__ = [
     "IKResult",
     "MotionResult",
     "Robot",
+    "TickCallback",
     "ik_model",
+    "line_poses",
     "quintic",
 ]
 

@@ -23,6 +23,7 @@ from fmgrasp_env.paths import model_path
 
 __all__ = [
     "ARM_JOINTS",
+    "HOME_Q",
     "TABLE_TOP_Z",
     "CameraIntrinsics",
     "MeshObject",

@@ -126,3 +126,12 @@ def test_dataset_scene_steps_without_warnings(family, config):
     assert sc.model.body_mass[sc.object_body] == pytest.approx(obj.mass)
     # Resting on its hulls: it neither falls through the table nor jumps.
     assert abs(sc.T_world_object()[2, 3] - sc.T_world_object0[2, 3]) < 5e-3
+
+
+def test_every_exported_name_resolves():
+    import importlib
+
+    for name in ("scene", "robot", "protocol", "render"):
+        mod = importlib.import_module(f"fmgrasp_env.{name}")
+        missing = [n for n in mod.__all__ if not hasattr(mod, n)]
+        assert not missing, (name, missing)
