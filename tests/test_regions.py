@@ -162,3 +162,22 @@ def test_region_grasp_model_contacts_stay_in_region(bar, seg7):
     assert np.all(np.isin(model.grasps.contact_ids, sel.vertex_ids))
     # The grasped points are in the middle third of the bar, in the world frame.
     assert np.all(np.abs(model.grasps.contacts_world[..., 0] - 0.6) < 0.06)
+
+
+@pytest.mark.parametrize("family", ["teddy", "cable", "pipe", "pliers"])
+def test_dataset_default_region_maps_to_its_cluster(family, tmp_path):
+    try:
+        from fmgrasp_env import dataset
+
+        obj = dataset.load_object(family, 0)
+    except Exception as exc:  # the dataset lands separately
+        pytest.skip(f"dataset object {family} unavailable: {exc}")
+    seg = segment_kmeans(obj.mesh.vertices, faces=obj.mesh.faces, n_regions=7, seed=0)
+    sel = select_region(seg, obj.default_region, part_labels=obj.labels, part_names=obj.part_names)
+    part = obj.part_names.index(obj.default_region)
+    overlap = part_overlap(seg, obj.labels, len(obj.part_names))
+    # The chosen cluster holds more of the part than any other cluster does.
+    assert overlap[sel.region_id, part] == overlap[:, part].max()
+    text = regions_report(obj, out_png=tmp_path / f"{family}.png")
+    assert f"default region {obj.default_region!r} → cluster {sel.region_id}" in text
+    assert (tmp_path / f"{family}.png").stat().st_size > 10_000
