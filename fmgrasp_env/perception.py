@@ -306,6 +306,16 @@ def remove_table_plane(
     plane, _ = pcd.segment_plane(distance_threshold=distance, ransac_n=3, num_iterations=500)
     plane = np.asarray(plane, dtype=np.float64)
     plane /= np.linalg.norm(plane[:3]) * np.sign(plane[2] if plane[2] != 0 else 1.0)
+    # open3d's RANSAC runs in parallel threads, so its sample (hence plane) can differ from run
+    # to run on noisy data; a least-squares refit on the inliers, repeated, is deterministic.
+    for _ in range(3):
+        inliers = points[np.abs(points @ plane[:3] + plane[3]) < distance]
+        if len(inliers) < 3:
+            break
+        centre = inliers.mean(axis=0)
+        normal = np.linalg.svd(inliers - centre, full_matrices=False)[2][2]
+        normal = normal if normal[2] >= 0 else -normal
+        plane = np.r_[normal, -normal @ centre]
     if plane[2] < np.cos(np.deg2rad(5.0)) or abs(-plane[3] - table_height) > 0.02:
         raise PerceptionError(
             f"RANSAC found no table plane near z = {table_height:.3f} m (got normal "

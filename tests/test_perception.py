@@ -280,3 +280,19 @@ def test_dataset_object_reconstruction_within_2mm(family):
     rec_to_gt, dist = map_to_ground_truth(result.mesh.vertices, V, obj.mesh.faces)
     assert np.median(dist) < 0.002
     assert len(np.unique(rec_to_gt)) > 0.3 * obj.mesh.n_vertices
+
+
+def test_noisy_capture_is_seeded_and_still_within_2mm(box_reconstruction):
+    from fmgrasp_env.perception import capture_and_reconstruct
+
+    scene, clean, gt = box_reconstruction
+    params = CaptureParams(
+        noise=DepthNoise(sigma_constant=5e-4, sigma_quadratic=2e-3, quantum=5e-4)
+    )
+    a = capture_and_reconstruct(scene, capture=params, seed=3)
+    b = capture_and_reconstruct(scene, capture=params, seed=3)
+    assert np.array_equal(a.cloud, b.cloud)
+    assert np.array_equal(a.mesh.vertices, b.mesh.vertices)
+    assert not np.array_equal(a.cloud, clean.cloud)
+    c = chamfer_distance(a.mesh.vertices, a.mesh.faces, gt.vertices, gt.faces)
+    assert a.mesh.is_watertight and c.mean < 0.002
