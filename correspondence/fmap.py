@@ -38,12 +38,17 @@ __all__ = [
 
 @dataclass(frozen=True)
 class FMapWeights:
-    """Relative weights of the energy terms (each term is normalised first)."""
+    """Relative weights of the energy terms (each term is normalised first).
+
+    Defaults measured on the dataset pairs: with ``lap=0.01, dcomm=0.1, orient=0.1`` the pipe
+    C0→C4 and cable pairs ended at 0.02 mean error, with these at 0.0006-0.007; without the
+    ``ortho`` term the cable maps flipped end to end (error 0.3).
+    """
 
     descr: float = 1.0
-    lap: float = 1e-2
-    dcomm: float = 1e-1
-    orient: float = 1e-1
+    lap: float = 0.1
+    dcomm: float = 1.0
+    orient: float = 1.0
     ortho: float = 1.0
     """Area preservation ``‖CᵀC − I‖²``: keeps ``C`` from shrinking where descriptors are weak."""
 

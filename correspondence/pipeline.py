@@ -62,8 +62,9 @@ class FMOptions:
     """Basis size to which every candidate is refined before ranking."""
     landmarks: tuple[tuple[int, ...], tuple[int, ...]] | None = None
     """Optional ``(source_ids, target_ids)`` of corresponding vertices."""
-    mass: str = "voronoi"
-    """Lumped mass kind, see :func:`~correspondence.laplacian.lumped_mass`."""
+    mass: str = "barycentric"
+    """Lumped mass kind, see :func:`~correspondence.laplacian.lumped_mass` (barycentric measured
+    better than Voronoi on the pipe C0→C4 pair: 0.0006 against 0.011 mean error)."""
     robust: bool | None = None
     """Force / forbid the tufted Laplacian (None: only for non-manifold meshes)."""
     max_iter: int = 150
