@@ -96,7 +96,7 @@ class LoCoMoParams:
     contact_depths: tuple[float, ...] = (0.0, 0.009, 0.018, -0.009)
     clearance: float = 0.004
     min_width: float = 0.003
-    max_contact_points: int = 1000
+    max_contact_points: int = 3000
     min_contact_probability: float = 1e-3
     max_pairs: int = 3000
     collision_margin: float = 0.002
