@@ -134,6 +134,8 @@ class ReconstructionParams:
             are also farther than ``trim_distance`` from every input point.
         trim_distance: see ``density_quantile``.
         target_vertices: vertex count after quadric decimation (the paper: 3000).
+        max_points: a cloud with more voxels than this is re-voxelised coarser (voxel and
+            normal radius scaled by ``sqrt(n / max_points)``) to bound the Poisson time; 0 = off.
     """
 
     workspace_radius: float = 0.35
@@ -150,6 +152,7 @@ class ReconstructionParams:
     density_quantile: float = 0.01
     trim_distance: float = 0.02
     target_vertices: int = 3000
+    max_points: int = 15000
 
 
 class DepthView(NamedTuple):
@@ -458,6 +461,13 @@ def reconstruct_surface(
     cloud, views = cloud[above], views[above]
     if len(cloud) < 100:
         raise PerceptionError(f"only {len(cloud)} object points left after table removal")
+    if params.max_points and len(cloud) > params.max_points:
+        # Large objects: coarser voxels keep Poisson's cost bounded; thin ones keep 2 mm.
+        scale = float(np.sqrt(len(cloud) / params.max_points))
+        params = dataclasses.replace(
+            params, voxel_size=params.voxel_size * scale, normal_radius=params.normal_radius * scale
+        )
+        cloud, views = voxel_downsample(cloud, params.voxel_size, views)
 
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud))
     pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(params.normal_radius, 30))
