@@ -12,6 +12,7 @@ import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -26,7 +27,13 @@ from fmgrasp_env.planner import (
     plan_grasps_on_mesh,
 )
 
-__all__ = ["FORMAT_VERSION", "GraspModel", "build_grasp_model", "centre_of_mass"]
+__all__ = [
+    "FORMAT_VERSION",
+    "GraspModel",
+    "build_grasp_model",
+    "build_region_grasp_model",
+    "centre_of_mass",
+]
 
 #: Bumped whenever the file layout changes; :meth:`GraspModel.load` refuses other versions.
 FORMAT_VERSION = 1
@@ -228,3 +235,48 @@ def build_grasp_model(
         region_name=region_name,
         table_height=float(table_height),
     )
+
+
+def build_region_grasp_model(
+    obj: Any,
+    selector: int | str | np.ndarray | None = None,
+    *,
+    n_regions: int = 7,
+    seed: int = 0,
+    T_world_object: np.ndarray | None = None,
+    table_height: float = 0.0,
+    params: LoCoMoParams = DEFAULT_PARAMS,
+    gripper: GripperGeometry = PG70,
+) -> GraspModel:
+    """The paper's pipeline on a dataset object: k-means regions, a user pick, region grasps.
+
+    Args:
+        obj: a dataset object (``mesh``, ``labels``, ``part_names``, ``default_region``).
+        selector: cluster id, part name or 3D point (object frame); ``None`` = the object's
+            default part, mapped to the cluster that overlaps it most.
+        n_regions: k-means clusters (the paper's N_C = 7).
+        seed: k-means seed.
+        T_world_object: pose of the object on the table; identity if ``None``.
+        table_height: table z, m.
+        params: planner parameters.
+        gripper: jaw geometry.
+
+    Raises:
+        RegionError: unknown cluster id or part, or a point off the object.
+        EmptyRegionError: no grasp fits in the selected cluster.
+    """
+    from fmgrasp_env.regions import segment_kmeans, select_region
+
+    mesh = obj.mesh
+    seg = segment_kmeans(mesh.vertices, faces=mesh.faces, n_regions=n_regions, seed=seed)
+    sel = select_region(
+        seg,
+        obj.default_region if selector is None else selector,
+        vertices=mesh.vertices,
+        part_labels=getattr(obj, "labels", None),
+        part_names=getattr(obj, "part_names", None),
+    )
+    return build_grasp_model(
+        mesh, sel.vertex_ids, T_world_object=T_world_object, table_height=table_height,
+        params=params, gripper=gripper, region_name=sel.label,
+    )  # fmt: skip

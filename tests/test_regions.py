@@ -181,3 +181,24 @@ def test_dataset_default_region_maps_to_its_cluster(family, tmp_path):
     text = regions_report(obj, out_png=tmp_path / f"{family}.png")
     assert f"default region {obj.default_region!r} → cluster {sel.region_id}" in text
     assert (tmp_path / f"{family}.png").stat().st_size > 10_000
+
+
+def test_region_grasp_model_pipeline_on_a_dataset_object():
+    try:
+        from fmgrasp_env import dataset
+
+        obj = dataset.load_object("teddy", 0)
+    except Exception as exc:  # the dataset lands separately
+        pytest.skip(f"dataset unavailable: {exc}")
+    from fmgrasp_env.grasp_model import build_region_grasp_model
+
+    T = np.eye(4)
+    T[:3, 3] = [0.55, 0.0, 0.0]
+    model = build_region_grasp_model(obj, T_world_object=T)
+    seg = segment_kmeans(obj.mesh.vertices, faces=obj.mesh.faces, n_regions=7, seed=0)
+    rid = region_for_part(seg, obj.labels, obj.part_names, "right_arm")
+    assert np.array_equal(model.region_vertex_ids, np.flatnonzero(seg.labels == rid))
+    assert len(model) > 0 and np.all(np.isin(model.grasps.contact_ids, model.region_vertex_ids))
+    assert "right_arm" in model.region_name
+    with pytest.raises(RegionError, match="valid ids"):
+        build_region_grasp_model(obj, 9)
