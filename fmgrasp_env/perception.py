@@ -129,6 +129,8 @@ class ReconstructionParams:
         section_closing: gaps in the footprint section up to about twice this are bridged, m.
         fallback_height: if the surface does not close, the retry also puts table points under
             every part of the cloud lower than this, m.
+        fallback_closing: gaps in that projection up to about twice this are bridged, m (the
+            two sides of a lying cable leave an unseen strip between them).
         poisson_depth: octree depth; ``None`` chooses a cell of about 1.5 ``voxel_size``.
         density_quantile: Poisson vertices below this density quantile are trimmed if they
             are also farther than ``trim_distance`` from every input point.
@@ -148,6 +150,7 @@ class ReconstructionParams:
     close_bottom: bool = True
     fallback_height: float = 0.01
     section_closing: float = 0.004
+    fallback_closing: float = 0.01
     poisson_depth: int | None = None
     density_quantile: float = 0.01
     trim_distance: float = 0.02
@@ -491,15 +494,17 @@ def reconstruct_surface(
                         table_z,
                         params.fallback_height,
                         params.voxel_size,
-                        params.section_closing,
+                        params.fallback_closing,
                     ),
                 ]
             )
         )
-    for bottom in attempts:
+    for k, bottom in enumerate(attempts):
         pts = np.concatenate([cloud, bottom])
         nrm = np.concatenate([normals, np.tile([0.0, 0.0, -1.0], (len(bottom), 1))])
-        V, F = _poisson_closed(pts, nrm, params)
+        # The retry also gives Poisson more room, so a stray sheet closes instead of ending on
+        # the octree's boundary (the density trim then removes it if it is far from the data).
+        V, F = _poisson_closed(pts, nrm, params, scale=1.1 if k == 0 else 1.5)
         if len(F) and Mesh(V.copy(), F.copy(), validate=False).is_watertight:
             break
     dense = o3d.geometry.TriangleMesh(
@@ -520,21 +525,21 @@ def reconstruct_surface(
 
 
 def _poisson_closed(
-    pts: np.ndarray, nrm: np.ndarray, params: ReconstructionParams
+    pts: np.ndarray, nrm: np.ndarray, params: ReconstructionParams, *, scale: float = 1.1
 ) -> tuple[np.ndarray, np.ndarray]:
     """Screened Poisson surface of an oriented cloud, cleaned and density-trimmed."""
     import open3d as o3d
 
     depth = params.poisson_depth
     if depth is None:
-        extent = float(np.ptp(pts, axis=0).max()) * 1.1
+        extent = float(np.ptp(pts, axis=0).max()) * scale
         depth = int(np.clip(np.round(np.log2(extent / (1.5 * params.voxel_size))), 6, 10))
     full = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
     full.normals = o3d.utility.Vector3dVector(nrm)
     poisson, density_o3d = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
         full,
         depth=depth,
-        scale=1.1,
+        scale=scale,
         linear_fit=False,
         n_threads=1,  # deterministic
     )
