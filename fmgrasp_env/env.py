@@ -35,7 +35,13 @@ from fmgrasp_env.grasp_model import GraspModel, build_grasp_model
 from fmgrasp_env.gripper import PG70
 from fmgrasp_env.task import GraspTask
 
-__all__ = ["DEFAULT_CONFIG", "DEFAULT_OBJECT", "FMGraspEnv", "RecordTrialVideo"]
+__all__ = [
+    "DEFAULT_CONFIG",
+    "DEFAULT_OBJECT",
+    "FMGraspEnv",
+    "ReachabilityCheck",
+    "RecordTrialVideo",
+]
 
 DEFAULT_OBJECT = "teddy"
 DEFAULT_CONFIG = 1
@@ -534,6 +540,32 @@ class _CustomObject:
         if self.t2s is None:
             return np.zeros(0, dtype=np.int64)
         return np.flatnonzero(np.isin(self.t2s, gm.region_vertex_ids)).astype(np.int64)
+
+
+class ReachabilityCheck:
+    """The environment's IK check without an environment (for vector envs and offline use).
+
+    The robot's IK model holds the arm, the gripper and the table only, so the check does not
+    depend on the object or its pose: ``ReachabilityCheck()(T)`` equals ``env.reachable(T)``.
+    """
+
+    def __init__(self) -> None:
+        self._robot: Any = None
+
+    def __call__(self, T_world_tool: np.ndarray) -> bool:
+        from fmgrasp_env.protocol import pregrasp_pose
+
+        if self._robot is None:
+            from fmgrasp_env.robot import Robot
+            from fmgrasp_env.scene import build_scene
+
+            self._robot = Robot(build_scene(None))
+        T = np.asarray(T_world_tool, dtype=float)
+        grasp = self._robot.ik(T)
+        return bool(grasp.converged and self._robot.ik(pregrasp_pose(T), q0=grasp.q).converged)
+
+    def __getstate__(self) -> dict:
+        return {"_robot": None}
 
 
 class RecordTrialVideo(gym.Wrapper):

@@ -116,3 +116,24 @@ def test_oracle_lifts_every_configuration(family):
         lifted.append((config, step_info["lift"], step_info["failure"]))
         env.close()
     assert all(ok for _, ok, _ in lifted), lifted
+
+
+def test_async_vector_env_runs_trials_in_parallel_processes():
+    from fmgrasp_env.env import ReachabilityCheck
+
+    envs = gym.make_vec(
+        "FMGrasp-Pliers-v0", num_envs=2, vectorization_mode="async", config=1, perception="true"
+    )
+    _, infos = envs.reset(seed=[0, 1])
+    check = ReachabilityCheck()
+    actions = np.stack([OraclePolicy().plan(infos["task"][i], check).to_action() for i in range(2)])
+    _, rewards, terminated, _, step_infos = envs.step(actions)
+    assert terminated.all()
+    assert step_infos["lift"].all(), step_infos["failure"]
+    envs.close()
+    # Same seeds in one process give the same outcome.
+    single = _make(object="pliers", config=1)
+    _, info = single.reset(seed=1)
+    g = OraclePolicy().plan(info["task"], single.unwrapped.reachable)
+    _, reward, _, _, _ = single.step(g.to_action())
+    assert reward == rewards[1]

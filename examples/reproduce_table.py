@@ -1,0 +1,33 @@
+"""Reproduce the paper's Table I: FM, CPD, ICP (and the oracle) on 4 objects x 4 configurations.
+
+    python examples/reproduce_table.py [--fast] [--jobs 2] [--out results/]
+
+The full run (4 policies x 4 objects x 4 configurations x 3 seeds = 192 trials) is what
+``fmgrasp evaluate`` runs; ``--fast`` runs one seed of two objects on the true surfaces.
+"""
+
+import argparse
+
+from fmgrasp_env import evaluate as ev
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--fast", action="store_true")
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--out", default="results")
+    args = parser.parse_args()
+
+    if args.fast:
+        specs = ev.trial_specs(["fm", "oracle"], ["pliers"], configs=[1, 4], trials=1)
+        perception = "true"
+    else:
+        specs = ev.trial_specs(["fm", "cpd", "icp", "oracle"], ["cable", "teddy", "pipe", "pliers"])
+        perception = "reconstruct"
+    rows = ev.run_trials(specs, args.out, jobs=args.jobs, perception=perception)
+    print(ev.write_table(rows, f"{args.out}/table.md"))
+    print(ev.summary(rows))
+
+
+if __name__ == "__main__":  # worker processes re-import this file (spawn)
+    main()
