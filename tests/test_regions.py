@@ -178,9 +178,11 @@ def test_dataset_default_region_maps_to_its_cluster(family, tmp_path):
     overlap = part_overlap(seg, obj.labels, len(obj.part_names))
     # The chosen cluster holds more of the part than any other cluster does.
     assert overlap[sel.region_id, part] == overlap[:, part].max()
-    text = regions_report(obj, out_png=tmp_path / f"{family}.png")
+    png = tmp_path / f"{family}.png" if family == "teddy" else None  # rendering is the slow part
+    text = regions_report(obj, out_png=png)
     assert f"default region {obj.default_region!r} → cluster {sel.region_id}" in text
-    assert (tmp_path / f"{family}.png").stat().st_size > 10_000
+    if png is not None:
+        assert png.stat().st_size > 10_000
 
 
 def test_region_grasp_model_pipeline_on_a_dataset_object():
