@@ -1,7 +1,8 @@
 """Grasp execution and the lift / rotation / shake / part tests (after Bekiroglu et al. 2020).
 
-One trial (:func:`run_trial`): move to the pre-grasp 0.10 m back along the tool −z, approach on a
-straight line, close with the grip force, settle; then lift 0.20 m at 0.10 m/s, move to the
+One trial (:func:`run_trial`): move to the pre-grasp 0.10 m back along the tool −z (coming
+straight down onto it from 0.10 m above the object when it is lower), approach on a straight
+line, close with the grip force, settle; then lift 0.20 m at 0.10 m/s, move to the
 "90-90" configuration and turn joint 7 from +90° to −90° at 45°/s, and shake with a sinusoid
 of 0.25 m amplitude and 10 m/s² peak acceleration (ω = √(a/A) ≈ 6.3 rad/s, about 1 Hz). The
 tests run in that order and stop at the first failure.
@@ -90,6 +91,8 @@ class ProtocolParams:
         shake_amplitude: m. shake_peak_acceleration: m/s². shake_cycles: full periods.
         shake_centre: TCP position (world) about which the vertical shake oscillates, m.
         hold_time: pause after each test before it is judged, s.
+        hover_clearance: the approach first goes to the pre-grasp raised to this height above
+            the top of the object (when the pre-grasp is lower), then straight down to it, m.
         slip: the slip criterion.
     """
 
@@ -106,6 +109,7 @@ class ProtocolParams:
     shake_cycles: int = 3
     shake_centre: tuple[float, float, float] = (0.45, 0.0, 0.45)
     hold_time: float = 0.3
+    hover_clearance: float = 0.10
     slip: SlipCriterion = field(default_factory=SlipCriterion)
 
 
@@ -265,6 +269,21 @@ class SlipMonitor:
         return not self.reason
 
 
+def _object_top(scene: Scene) -> float:
+    """Highest z of the object's collision geometry in the current state, world, m."""
+    m, d = scene.model, scene.data
+    top = -np.inf
+    for g in scene.object_geoms:
+        if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
+            mid = m.geom_dataid[g]
+            a, n = m.mesh_vertadr[mid], m.mesh_vertnum[mid]
+            z = m.mesh_vert[a : a + n] @ d.geom_xmat[g].reshape(3, 3)[2] + d.geom_xpos[g, 2]
+            top = max(top, float(z.max()))
+        else:
+            top = max(top, float(d.geom_xpos[g, 2] + m.geom_rbound[g]))
+    return top  # -inf without an object: no hover
+
+
 def _rotation_path(q_start: np.ndarray, a0: float, a1: float, speed: float, dt: float):
     """Joint path turning joint 7 from a0 to a1: constant ``speed`` with 0.25 s ramps."""
     ramp = 0.25
@@ -372,15 +391,33 @@ def run_trial(
     T_grasp = np.asarray(T_world_tool, dtype=float)
     T_pre = pregrasp_pose(T_grasp, params.pregrasp_distance)
     try:
-        q_pre = robot.ik_or_raise(T_pre)
-        robot.ik_or_raise(T_grasp, q0=q_pre)
+        # The same queries in the same order as the policies' IK check (grasp from the aimed
+        # seed, then the pre-grasp from the grasp's solution): solving the pre-grasp first from
+        # another seed failed grasps that check had passed (teddy C1: 10.8 mm residual).
+        q_grasp = robot.ik_or_raise(T_grasp)
+        q_pre = robot.ik_or_raise(T_pre, q0=q_grasp)
     except UnreachableGraspError as exc:
         return result(False, failure=f"unreachable: {exc}")
+    # Come down onto the pre-grasp from above the object: a direct joint move from home swept
+    # the gripper through a tall object (teddy C1 was knocked over on the way to a side grasp).
+    T_hover = T_pre.copy()
+    T_hover[2, 3] = max(T_pre[2, 3], _object_top(scene) + params.hover_clearance)
+    q_hover = None
+    if T_hover[2, 3] > T_pre[2, 3] + 1e-3:
+        res = robot.ik(T_hover, q0=q_pre)
+        q_hover = res.q if res.converged else None
 
     # Approach.
     robot.hold(0.2, tick())  # let the object settle on the table
     robot.open_gripper(opening, duration=0.0)
-    robot.move_joints(q_pre, speed=0.6, on_tick=tick())
+    if q_hover is not None:
+        robot.move_joints(q_hover, speed=0.6, on_tick=tick())
+        try:
+            robot.move_line(T_pre, speed=2 * params.approach_speed, on_tick=tick())
+        except UnreachableGraspError:
+            robot.move_joints(q_pre, speed=0.3, on_tick=tick())
+    else:
+        robot.move_joints(q_pre, speed=0.6, on_tick=tick())
     try:
         robot.move_line(T_grasp, speed=params.approach_speed, on_tick=tick())
     except UnreachableGraspError as exc:
