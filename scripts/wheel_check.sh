@@ -6,7 +6,11 @@ PY="${1:-.venv/bin/python}"
 PY="$(cd "$(dirname "$PY")" && pwd)/$(basename "$PY")"
 tmp="$(mktemp -d)"
 trap 'rm -rf "$tmp"' EXIT
-"$PY" -m pip wheel -q --no-deps --no-build-isolation . -w "$tmp/dist" >/dev/null
+# models/ subfolders are data, not packages: setuptools' "would be ignored" notes are expected.
+if ! "$PY" -m pip wheel -q --no-deps --no-build-isolation . -w "$tmp/dist" >"$tmp/build.log" 2>&1; then
+  cat "$tmp/build.log" >&2
+  exit 1
+fi
 "$PY" -m pip install -q --no-deps --target "$tmp/site" "$tmp"/dist/fmgrasp-*.whl
 cd "$tmp"
 PYTHONPATH="$tmp/site" "$PY" - "$tmp/site" <<'PYEOF'
