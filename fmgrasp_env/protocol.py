@@ -279,8 +279,10 @@ def _object_top(scene: Scene) -> float:
             a, n = m.mesh_vertadr[mid], m.mesh_vertnum[mid]
             z = m.mesh_vert[a : a + n] @ d.geom_xmat[g].reshape(3, 3)[2] + d.geom_xpos[g, 2]
             top = max(top, float(z.max()))
-        else:
-            top = max(top, float(d.geom_xpos[g, 2] + m.geom_rbound[g]))
+        else:  # the geom's bounding box, exact for a box
+            centre, half = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
+            R_z = d.geom_xmat[g].reshape(3, 3)[2]
+            top = max(top, float(d.geom_xpos[g, 2] + R_z @ centre + np.abs(R_z) @ half))
     return top  # -inf without an object: no hover
 
 

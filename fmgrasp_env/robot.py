@@ -54,6 +54,8 @@ class IKParams:
         posture_cost: weight pulling the redundant elbow toward the seed.
         table_clearance: minimum distance kept between robot geoms and the table, m; below the
             planner's 3 mm box clearance so that its grasps are not rejected here.
+        release_posture_below: when the solve stalls this close to the target (m), the posture
+            task is dropped for the remaining iterations.
     """
 
     position_tolerance: float = 1e-3
@@ -63,6 +65,7 @@ class IKParams:
     damping: float = 1e-3
     posture_cost: float = 1e-2
     table_clearance: float = 0.002
+    release_posture_below: float = 0.02
 
 
 class IKResult(NamedTuple):
@@ -239,10 +242,16 @@ class Robot:
                 np.linalg.norm(err[3:]) < p.orientation_tolerance
             ):
                 break
-            # Stalled (at a limit, the table or the workspace boundary): stop early.
             history.append(float(np.linalg.norm(err)))
-            if it >= 8 and history[-1] > 0.98 * history[-5]:
-                break
+            if it >= 8 and len(history) >= 5 and history[-1] > 0.98 * history[-5]:
+                if len(tasks) > 1 and np.linalg.norm(err[:3]) < p.release_posture_below:
+                    # The posture pull balances the frame task a little off the target (a side
+                    # grasp stalled at 1.01 mm for a 1 mm tolerance): finish without it.
+                    tasks = [self._frame_task]
+                    history.clear()
+                    history.append(float(np.linalg.norm(err)))
+                    continue
+                break  # stalled at a limit, the table or the workspace boundary
         q = cfg.q.copy()
         pos_err, rot_err = float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
         within = bool(np.all(q >= self._lower - 1e-6) and np.all(q <= self._upper + 1e-6))

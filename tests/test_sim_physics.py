@@ -94,3 +94,9 @@ def test_unreachable_grasp_is_reported_not_raised():
     T[:3, 3] = [1.5, 0.0, 0.1]
     res = pr.run_trial(sc, T, 0.068)
     assert not res.reached and res.failure.startswith("unreachable")
+
+
+def test_object_top_is_the_box_height():
+    sc = scn.build_scene(scn.box_prop(size=(0.05, 0.05, 0.10)), seed=0)
+    assert pr._object_top(sc) == pytest.approx(0.10, abs=1e-6)
+    assert pr._object_top(scn.build_scene(None)) == -np.inf

@@ -59,6 +59,18 @@ def test_ik_reaches_pose_within_tolerance_and_limits(setup):
         assert np.all(np.abs(res.q) <= np.deg2rad([170, 120, 170, 120, 170, 120, 175]) + 1e-6)
 
 
+def test_ik_converges_on_a_side_grasp_where_the_posture_pull_stalled_it(setup):
+    # Approach +x, closing along y, 0.15 m above the table: with the posture task on to the end
+    # the solve balanced at 1.01 mm from the target, just outside the 1 mm tolerance.
+    _, r = setup
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+    T[:3, 3] = [0.60, 0.0, 0.15]
+    res = r.ik(T)
+    assert res.converged, res
+    assert np.linalg.norm(_fk(r, res.q)[:3, 3] - T[:3, 3]) < r.params.position_tolerance
+
+
 def test_ik_reports_unreachable_and_table_collision(setup):
     _, r = setup
     far = r.ik(_down(1.6, 0.0, 0.3))
