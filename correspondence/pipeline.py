@@ -1,8 +1,18 @@
 """The functional-map pipeline behind ``match(..., method="fm")``.
 
-Stages (each timed): spectra of both meshes (cached per mesh), WKS + HKS descriptors, the
-functional-map energy solved at a small basis size, symmetry disambiguation, refinement
-(ZoomOut by default) and the two point-to-point maps.
+Stages (each timed in ``Correspondence.timings``):
+
+1. ``spectrum_source`` / ``spectrum_target``: 100 eigenpairs of the cotangent Laplacian with
+   barycentric lumped mass (tufted robust Laplacian for non-manifold meshes), cached per mesh;
+2. ``descriptors``: 50 WKS energies + 16 HKS times (+ landmark heat kernels if given);
+3. ``operators`` / ``optimise``: the energy of :mod:`correspondence.fmap` in a 30-function basis,
+   L-BFGS-B with the analytic gradient;
+4. ``symmetry``: ``C`` composed with the sign patterns of the first 3 source eigenfunctions
+   (source self-symmetries), each briefly refined, ranked by :mod:`correspondence.symmetry`;
+5. ``refine``: bijective ZoomOut to 100 functions on ~1000 voxel-sampled vertices per side,
+   then full-resolution maps in both directions. The default was chosen by measurement on the
+   dataset pairs: one-directional ZoomOut left the cable at 0.026 mean error (cross-sections
+   twisted along the cord), the bijective variant at 0.003-0.007, at similar cost.
 """
 
 from __future__ import annotations
