@@ -411,6 +411,7 @@ def run_trial(
 
     # Approach.
     robot.hold(0.2, tick())  # let the object settle on the table
+    p_obj0 = scene.data.xpos[scene.object_body].copy() if scene.object_body >= 0 else None
     robot.open_gripper(opening, duration=0.0)
     if q_hover is not None:
         robot.move_joints(q_hover, speed=0.6, on_tick=tick())
@@ -424,6 +425,9 @@ def run_trial(
         robot.move_line(T_grasp, speed=params.approach_speed, on_tick=tick())
     except UnreachableGraspError as exc:
         return result(False, failure=f"approach: {exc}")
+    # Say so when the gripper shoved the object on the way in (before closing, which centres it).
+    pushed = 0.0 if p_obj0 is None else float(np.linalg.norm(d.xpos[scene.object_body] - p_obj0))
+    note = f" (the approach pushed the object {pushed * 100:.1f} cm)" if pushed > 0.01 else ""
     robot.close_gripper(params.grip_force, on_tick=tick())
     robot.hold(params.settle_time, tick())
 
@@ -440,7 +444,7 @@ def run_trial(
         part = part_test(co, np.asarray(verts), np.asarray(region_vertices))
     if np.any(contacts.n_contacts == 0):
         return result(True, part=part, contacts=contacts,
-                      failure="lift: the fingers closed without holding the object")  # fmt: skip
+                      failure="lift: the fingers closed without holding the object" + note)  # fmt: skip
 
     mon = SlipMonitor(scene, params.slip)
 
@@ -462,7 +466,7 @@ def run_trial(
     T_up[2, 3] += params.lift_height
     fail = run("lift", lambda: robot.move_line(T_up, params.lift_speed, tick(mon)))
     if fail:
-        return result(True, part=part, contacts=contacts, mon=mon, failure=fail)
+        return result(True, part=part, contacts=contacts, mon=mon, failure=fail + note)
 
     # 2. Rotation.
     a0, a1 = params.rotation_range
