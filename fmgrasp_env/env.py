@@ -318,17 +318,10 @@ class FMGraspEnv(gym.Env):
 
     # -- IK check for policies ---------------------------------------------------------------------
     def reachable(self, T_world_tool: np.ndarray) -> bool:
-        """The IK check (the paper's feasibility test): the grasp and its pre-grasp 0.10 m back
-        along the approach are both reachable without joint-limit or table violations."""
+        """The IK check (the paper's feasibility test), see :func:`grasp_reachable`."""
         if self._robot is None:
             raise FMGraspError("call reset() before reachable()")
-        from fmgrasp_env.protocol import pregrasp_pose
-
-        T = np.asarray(T_world_tool, dtype=float)
-        grasp = self._robot.ik(T)
-        if not grasp.converged:
-            return False
-        return bool(self._robot.ik(pregrasp_pose(T), q0=grasp.q).converged)
+        return grasp_reachable(self._robot, T_world_tool)
 
     # -- step ---------------------------------------------------------------------------------------
     def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict]:
@@ -456,6 +449,27 @@ class FMGraspEnv(gym.Env):
             self._viewer = None
 
 
+#: The protocol's lift height, m: the lifted pose must be reachable too.
+LIFT_HEIGHT = 0.20
+
+
+def grasp_reachable(robot: Any, T_world_tool: np.ndarray) -> bool:
+    """IK check of a grasp as the trial will need it: the grasp, its pre-grasp 0.10 m back along
+    the approach, and the grasp lifted 0.20 m, each without joint-limit or table violations
+    (the later two solved from the grasp's solution, as the protocol does)."""
+    from fmgrasp_env.protocol import pregrasp_pose
+
+    T = np.asarray(T_world_tool, dtype=float)
+    grasp = robot.ik(T)
+    if not grasp.converged:
+        return False
+    if not robot.ik(pregrasp_pose(T), q0=grasp.q).converged:
+        return False
+    T_lift = T.copy()
+    T_lift[2, 3] += LIFT_HEIGHT
+    return bool(robot.ik(T_lift, q0=grasp.q).converged)
+
+
 def _sample_surface(mesh: Mesh, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Area-uniform surface samples and face normals."""
     a = mesh.face_areas
@@ -553,16 +567,12 @@ class ReachabilityCheck:
         self._robot: Any = None
 
     def __call__(self, T_world_tool: np.ndarray) -> bool:
-        from fmgrasp_env.protocol import pregrasp_pose
-
         if self._robot is None:
             from fmgrasp_env.robot import Robot
             from fmgrasp_env.scene import build_scene
 
             self._robot = Robot(build_scene(None))
-        T = np.asarray(T_world_tool, dtype=float)
-        grasp = self._robot.ik(T)
-        return bool(grasp.converged and self._robot.ik(pregrasp_pose(T), q0=grasp.q).converged)
+        return grasp_reachable(self._robot, T_world_tool)
 
     def __getstate__(self) -> dict:
         return {"_robot": None}

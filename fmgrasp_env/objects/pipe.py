@@ -85,7 +85,8 @@ class Pipe(Family):
         chunks = np.floor(template.rig["arc"] / 0.02).astype(np.int64)
         base = int(chunks.max()) + 1
         valve = lab == names.index("valve")
-        chunks[valve] = base + np.digitize(v[valve, 2], [0.04, 0.075])
+        # The valve body's rim ends at z = 0.045: cut above it so no hull joins body and stem.
+        chunks[valve] = base + np.digitize(v[valve, 2], [0.047, 0.075])
         wheel = lab == names.index("wheel")
         dx, dy = v[:, 0] - VALVE_X, v[:, 1]
         r = np.hypot(dx, dy)
