@@ -79,6 +79,12 @@ class FMOptions:
     """Force / forbid the tufted Laplacian (None: only for non-manifold meshes)."""
     max_iter: int = 150
     """L-BFGS-B iteration cap."""
+    upright: float = 0.0
+    """Weight of a weak extrinsic prior for objects resting on a horizontal support (world z
+    up): soft bins of each vertex's height above the mesh's lowest point join the descriptors.
+    Intrinsic energies cannot tell the top of a flat object (pliers, a cable lying down) from
+    its bottom, an orientation-preserving self-symmetry; heights above the table can. 0 = off;
+    pair it with ``symmetry="upright"`` to rank the symmetry candidates by height agreement."""
     n_subsample: int = 1000
     """Target vertices (farthest-point sample) used inside ZoomOut iterations and for ranking
     symmetry candidates; 0 uses all of them."""
@@ -109,6 +115,33 @@ def _descriptors(spec: Spectrum, opts: FMOptions, landmarks: np.ndarray | None) 
             weights = np.exp(-lam * t)
             parts.append(spec.evecs @ (weights[:, None] * spec.evecs[landmarks].T))
     return normalize_descriptors(np.concatenate(parts, axis=1), spec.mass)
+
+
+def heights(mesh: Mesh) -> np.ndarray:
+    """``(n,)`` height of each vertex above the mesh's lowest point, m."""
+    return mesh.vertices[:, 2] - mesh.vertices[:, 2].min()
+
+
+def _with_heights(
+    d_s: np.ndarray,
+    d_t: np.ndarray,
+    source: Mesh,
+    target: Mesh,
+    src: Spectrum,
+    tgt: Spectrum,
+    weight: float,
+    n_bins: int = 6,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Append Gaussian bins of height above the support, on levels shared by both shapes."""
+    h_s, h_t = heights(source), heights(target)
+    top = max(float(h_s.max()), float(h_t.max()))
+    levels = np.linspace(0.0, top, n_bins)
+    width = top / (n_bins - 1)
+    bins_s = np.exp(-(((h_s[:, None] - levels[None]) / width) ** 2))
+    bins_t = np.exp(-(((h_t[:, None] - levels[None]) / width) ** 2))
+    bins_s = weight * normalize_descriptors(bins_s, src.mass)
+    bins_t = weight * normalize_descriptors(bins_t, tgt.mass)
+    return np.concatenate([d_s, bins_s], axis=1), np.concatenate([d_t, bins_t], axis=1)
 
 
 def _unit_geometry(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
@@ -180,6 +213,8 @@ def match_fm(source: Mesh, target: Mesh, opts: FMOptions) -> Correspondence:
     timer.lap("spectrum_target")
     d_s = _descriptors(src, opts, ls)
     d_t = _descriptors(tgt, opts, lt)
+    if opts.upright > 0:
+        d_s, d_t = _with_heights(d_s, d_t, source, target, src, tgt, opts.upright)
     timer.lap("descriptors")
     k = opts.k_opt
     use_orient = opts.orientation != "none" and not (src.robust or tgt.robust)

@@ -24,6 +24,9 @@ Criteria (``FMOptions.symmetry``):
   landmarks and their source partners (falls back to ``"extrinsic"`` without landmarks).
 * ``"energy"``: the smallest descriptor residual of the point map; intrinsic only, so it cannot
   break a true symmetry, but it rejects sign patterns that are not symmetries.
+* ``"upright"``: both shapes rest on a horizontal support (world z up): the smallest RMS
+  difference of height above the lowest point between matched vertices, per sqrt(area). It is
+  blind to yaw and to where the object stands, and it separates top from bottom.
 * ``"off"``: no candidates.
 """
 
@@ -46,7 +49,7 @@ __all__ = [
 ]
 
 #: Valid values of ``FMOptions.symmetry``.
-SYMMETRY_CRITERIA = ("extrinsic", "landmarks", "energy", "off")
+SYMMETRY_CRITERIA = ("extrinsic", "landmarks", "energy", "upright", "off")
 
 
 def sign_flip_candidates(C_ts: np.ndarray, evals_s: np.ndarray, n_flips: int) -> list[np.ndarray]:
@@ -158,6 +161,11 @@ def choose_candidate(
     for t2s in target_to_source:
         if criterion == "extrinsic":
             scores.append(displacement(source, target, t2s, target_ids=ids))
+        elif criterion == "upright":
+            h_s = source.vertices[:, 2] - source.vertices[:, 2].min()
+            h_t = target.vertices[:, 2] - target.vertices[:, 2].min()
+            d = h_s[t2s] - h_t[ids]
+            scores.append(float(np.sqrt(np.mean(d**2)) / np.sqrt(source.area)))
         elif criterion == "landmarks":
             assert landmarks is not None
             ls, lt = landmarks

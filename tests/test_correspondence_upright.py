@@ -1,0 +1,41 @@
+"""The table-top prior: heights above the support tell a flat object's top from its bottom."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import correspondence as cr
+from fmgrasp_env import load_object
+
+
+def _yawed_shuffled(mesh: cr.Mesh, yaw: float, seed: int) -> tuple[cr.Mesh, np.ndarray]:
+    c, s = np.cos(yaw), np.sin(yaw)
+    R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+    moved = mesh.copy_with(mesh.vertices @ R.T + np.array([0.3, -0.1, 0.0]))
+    order = np.random.default_rng(seed).permutation(mesh.n_vertices)
+    return moved.permuted(order), order
+
+
+def test_upright_prior_keeps_top_on_top_for_flat_pliers():
+    src = load_object("pliers", 0).mesh
+    tgt_true = load_object("pliers", 2).mesh
+    tgt, order = _yawed_shuffled(tgt_true, yaw=2.1, seed=0)
+    res = cr.match(src, tgt, method="fm", upright=5.0, symmetry="upright")
+    truth = order  # target vertex i is true-target (= source) vertex order[i]
+    mid = 0.5 * (src.vertices[:, 2].min() + src.vertices[:, 2].max())
+    top_src = src.vertices[:, 2] > mid
+    side_ok = top_src[res.target_to_source] == top_src[truth]
+    assert side_ok.mean() > 0.9
+    err = np.linalg.norm(src.vertices[res.target_to_source] - src.vertices[truth], axis=1)
+    assert np.median(err) < 0.01
+
+
+def test_upright_options_are_validated():
+    with pytest.raises(cr.InvalidOptionError, match="upright"):
+        cr.match(
+            load_object("pliers", 0).mesh,
+            load_object("pliers", 1).mesh,
+            method="fm",
+            symmetry="sideways",
+        )
