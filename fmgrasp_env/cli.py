@@ -234,9 +234,10 @@ def _demo(args: argparse.Namespace) -> int:
     print(
         f"trial: {verdict}  (reward {reward:.0f}/4){'  ' + si['failure'] if si['failure'] else ''}"
     )
+    n_frames = viz.video_strip(out / "trial.mp4", out / "trial_frames.png")
     print(
-        f"wrote {out / 'trial.mp4'}, {out / 'correspondence.png'}, {out / 'dataset.png'} "
-        f"in {time.perf_counter() - t0:.0f} s"
+        f"wrote {out / 'trial.mp4'} ({n_frames} frames), {out / 'trial_frames.png'}, "
+        f"{out / 'correspondence.png'}, {out / 'dataset.png'} in {time.perf_counter() - t0:.0f} s"
     )
     env.close()
     return 0
