@@ -33,10 +33,17 @@ def _dataset_build(args: argparse.Namespace) -> int:
     return 0
 
 
-def _dataset_show(args: argparse.Namespace) -> int:
-    from fmgrasp_env import dataset, viz
+def _dataset_rows() -> list[list[Any]]:
+    """Every shipped configuration, families as rows (the contact sheet's layout)."""
+    from fmgrasp_env import dataset
 
-    rows = [[dataset.load_object(f, k) for k in dataset.CONFIGS] for f in dataset.FAMILIES]
+    return [[dataset.load_object(f, k) for k in dataset.CONFIGS] for f in dataset.FAMILIES]
+
+
+def _dataset_show(args: argparse.Namespace) -> int:
+    from fmgrasp_env import viz
+
+    rows = _dataset_rows()
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     viz.render_contact_sheet(rows, out)
@@ -180,16 +187,12 @@ def _demo(args: argparse.Namespace) -> int:
     from fmgrasp_env import dataset, viz
     from fmgrasp_env.policies import FunctionalMapPolicy
 
-    n = sum(
-        1 for f in dataset.FAMILIES for k in dataset.CONFIGS if dataset.load_object(f, k).hull_paths
-    )
+    rows = _dataset_rows()
+    n = sum(1 for row in rows for obj in row if obj.hull_paths)
     print(f"dataset ok: {n} configurations of {len(dataset.FAMILIES)} families")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    viz.render_contact_sheet(
-        [[dataset.load_object(f, k) for k in dataset.CONFIGS] for f in dataset.FAMILIES],
-        out / "dataset.png",
-    )
+    viz.render_contact_sheet(rows, out / "dataset.png")
     t0 = time.perf_counter()
     env = gym.make("FMGrasp-v0", object="teddy", config=args.config)
     base: Any = env.unwrapped

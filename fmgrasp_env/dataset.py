@@ -207,6 +207,28 @@ def chunk_hulls(
     return pieces
 
 
+def _collision_pieces(mesh: Mesh, chunks: np.ndarray | None) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The family's own section hulls when it has ``chunks``, else a CoACD decomposition."""
+    if chunks is None:
+        return convex_decomposition(mesh)
+    return chunk_hulls(mesh.vertices, mesh.faces, chunks)
+
+
+def _write_hulls(
+    hdir: Path, pieces: list[tuple[np.ndarray, np.ndarray]], header: str
+) -> tuple[Path, ...]:
+    """Write ``hull_XX.obj`` files and drop pieces left over from an older, longer list."""
+    hdir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for j, (hv, hf) in enumerate(pieces):
+        paths.append(hdir / f"hull_{j:02d}.obj")
+        _write_obj(paths[-1], hv, hf, f"{header} hull {j}")
+    for old in hdir.glob("hull_*.obj"):
+        if int(old.stem.split("_")[1]) >= len(pieces):
+            old.unlink()
+    return tuple(paths)
+
+
 def _write_obj(path: Path, vertices: np.ndarray, faces: np.ndarray, header: str) -> None:
     """Write an OBJ atomically (readers never see a half-written file)."""
     tmp = Path(f"{path}.tmp")
@@ -253,6 +275,7 @@ def build(
         fdir.mkdir(parents=True, exist_ok=True)
         rest = _config_vertices(fam, template, None)
         edges = Mesh(rest, template.faces).edges
+        chunks = fam.collision_chunks(template) if hulls else None
         configs = []
         for k in CONFIGS:
             params = np.zeros(0) if k == 0 else fam.config_params(k, None if seed == 0 else rng)
@@ -268,19 +291,8 @@ def build(
                 },
             }
             if hulls:
-                hdir = fdir / f"c{k}_hulls"
-                hdir.mkdir(exist_ok=True)
-                chunks = fam.collision_chunks(template)
-                pieces = (
-                    convex_decomposition(mesh)
-                    if chunks is None
-                    else chunk_hulls(v, template.faces, chunks)
-                )
-                for j, (hv, hf) in enumerate(pieces):
-                    _write_obj(hdir / f"hull_{j:02d}.obj", hv, hf, f"{name} C{k} hull {j}")
-                for old in hdir.glob("hull_*.obj"):  # drop pieces of an older, longer list
-                    if int(old.stem.split("_")[1]) >= len(pieces):
-                        old.unlink()
+                pieces = _collision_pieces(mesh, chunks)
+                _write_hulls(fdir / f"c{k}_hulls", pieces, f"{name} C{k}")
                 entry["hulls"] = len(pieces)
                 entry["hull_method"] = "coacd" if chunks is None else "sections"
                 entry["hull_excess"] = round(hull_excess(mesh, pieces), 4)
@@ -390,18 +402,8 @@ def sample_configuration(
     mesh = Mesh(v, template.faces, f"{name}_m{magnitude:.2f}")
     hull_paths: tuple[Path, ...] = ()
     if hull_dir is not None:
-        hdir = Path(hull_dir)
-        hdir.mkdir(parents=True, exist_ok=True)
-        chunks = fam.collision_chunks(template)
-        pieces = (
-            convex_decomposition(mesh) if chunks is None else chunk_hulls(v, template.faces, chunks)
-        )
-        paths = []
-        for j, (hv, hf) in enumerate(pieces):
-            p = hdir / f"hull_{j:02d}.obj"
-            _write_obj(p, hv, hf, f"{name} sampled hull {j}")
-            paths.append(p)
-        hull_paths = tuple(paths)
+        pieces = _collision_pieces(mesh, fam.collision_chunks(template))
+        hull_paths = _write_hulls(Path(hull_dir), pieces, f"{name} sampled")
     return ObjectConfig(
         family=name,
         config=-1,

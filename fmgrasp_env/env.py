@@ -21,6 +21,7 @@ import os
 import time
 from dataclasses import replace
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import gymnasium as gym
@@ -31,7 +32,7 @@ from scipy.spatial import cKDTree
 from correspondence import Mesh
 from fmgrasp_env import dataset
 from fmgrasp_env.errors import FMGraspError, UnknownObjectError
-from fmgrasp_env.grasp_model import GraspModel, build_grasp_model
+from fmgrasp_env.grasp_model import GraspModel, build_region_grasp_model
 from fmgrasp_env.gripper import PG70
 from fmgrasp_env.task import GraspTask
 
@@ -59,24 +60,14 @@ def _source_pose() -> np.ndarray:
 @functools.lru_cache(maxsize=32)
 def _dataset_grasp_model(family: str, region: str | int, n_regions: int, seed: int) -> GraspModel:
     """Segment C0, select the region and plan its grasps (cached per process)."""
-    from fmgrasp_env.regions import segment_kmeans, select_region
-
-    obj = dataset.load_object(family, 0)
-    seg = segment_kmeans(obj.mesh.vertices, faces=obj.mesh.faces, n_regions=n_regions, seed=seed)
-    sel = select_region(
-        seg,
+    gm = build_region_grasp_model(
+        dataset.load_object(family, 0),
         region,
-        vertices=obj.mesh.vertices,
-        part_labels=obj.labels,
-        part_names=obj.part_names,
-    )
-    return build_grasp_model(
-        obj.mesh,
-        sel.vertex_ids,
+        n_regions=n_regions,
+        seed=seed,
         T_world_object=_source_pose(),
-        table_height=0.0,
-        region_name=f"{family}: {sel.label}",
     )
+    return replace(gm, region_name=f"{family}: {gm.region_name}")
 
 
 def _transform(T: np.ndarray, P: np.ndarray) -> np.ndarray:
@@ -532,17 +523,17 @@ class _CustomObject:
         )
 
     def grasp_model(self, region, n_regions: int) -> GraspModel:
-        from fmgrasp_env.regions import segment_kmeans, select_region
-
         v = self.source.vertices.copy()
         v[:, :2] -= v[:, :2].mean(axis=0)
         v[:, 2] -= v[:, 2].min()
-        src = self.source.copy_with(v)
-        seg = segment_kmeans(src.vertices, faces=src.faces, n_regions=n_regions, seed=0)
-        sel = select_region(seg, 0 if region is None else region, vertices=src.vertices)
-        return build_grasp_model(
-            src, sel.vertex_ids, T_world_object=_source_pose(), region_name=f"custom: {sel.label}"
+        gm = build_region_grasp_model(
+            SimpleNamespace(mesh=self.source.copy_with(v)),
+            0 if region is None else region,
+            n_regions=n_regions,
+            seed=0,
+            T_world_object=_source_pose(),
         )
+        return replace(gm, region_name=f"custom: {gm.region_name}")
 
     def source_to_true_target(self) -> np.ndarray | None:
         if self.t2s is None:

@@ -22,6 +22,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.spatial import cKDTree
 
+from correspondence.symmetry import kabsch as _kabsch_rt
 from fmgrasp_env.errors import EmptyRegionError, UnreachableGraspError
 from fmgrasp_env.gripper import PG70, GripperGeometry
 
@@ -45,21 +46,17 @@ Reachable = Callable[[np.ndarray], bool]
 def kabsch(P: np.ndarray, Q: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
     """Rigid ``T (4, 4)`` minimising Σ w_i ‖R P_i + t − Q_i‖² (no scale, det R = +1).
 
+    The 4×4 form of :func:`correspondence.symmetry.kabsch`.
+
     Args:
         P: ``(k, 3)`` source points.
         Q: ``(k, 3)`` their matches.
         weights: ``(k,)`` non-negative weights (default uniform).
     """
-    w = np.ones(len(P)) if weights is None else np.asarray(weights, dtype=float)
-    w = w / w.sum()
-    mp, mq = w @ P, w @ Q
-    H = (P - mp).T @ ((Q - mq) * w[:, None])
-    U, _, Vt = np.linalg.svd(H)
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
-    R = Vt.T @ D @ U.T
+    R, t = _kabsch_rt(P, Q, weights)
     T = np.eye(4)
     T[:3, :3] = R
-    T[:3, 3] = mq - R @ mp
+    T[:3, 3] = t
     return T
 
 
