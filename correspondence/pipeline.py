@@ -5,14 +5,23 @@ Stages (each timed in ``Correspondence.timings``):
 1. ``spectrum_source`` / ``spectrum_target``: 100 eigenpairs of the cotangent Laplacian with
    barycentric lumped mass (tufted robust Laplacian for non-manifold meshes), cached per mesh;
 2. ``descriptors``: 50 WKS energies + 16 HKS times (+ landmark heat kernels if given);
-3. ``operators`` / ``optimise``: the energy of :mod:`correspondence.fmap` in a 30-function basis,
-   L-BFGS-B with the analytic gradient;
-4. ``symmetry``: ``C`` composed with the sign patterns of the first 3 source eigenfunctions
-   (source self-symmetries), each briefly refined, ranked by :mod:`correspondence.symmetry`;
+3. ``operators`` / ``optimise``: the energy of :mod:`correspondence.fmap` in a 20- and a
+   30-function basis (two starts), L-BFGS-B with the analytic gradient;
+4. ``symmetry``: each start's ``C`` composed with the sign patterns of the first 3 source
+   eigenfunctions (source self-symmetries), each briefly refined, ranked by
+   :mod:`correspondence.symmetry`;
 5. ``refine``: bijective ZoomOut to 100 functions on ~1000 voxel-sampled vertices per side,
    then full-resolution maps in both directions. The default was chosen by measurement on the
    dataset pairs: one-directional ZoomOut left the cable at 0.026 mean error (cross-sections
-   twisted along the cord), the bijective variant at 0.003-0.007, at similar cost.
+   twisted along the cord), the bijective variant at 0.003-0.007, at similar cost;
+6. ``select``: of the refined starts, the map whose ``C`` commutes best with the two
+   Laplacians (:func:`laplacian_commutativity`) is returned.
+
+Why two starts: no single basis size suited every pair. On reconstructed pliers (12 targets)
+the 30-function start swapped the two handles on 6, the 20-function start on none (mean error
+of the handle's matches 33 mm against 12 mm), while on the cable the 20-function start slid
+the plug along the cord more often. The commutativity of the refined map picked the better
+start on 11 of the 12 pliers targets.
 """
 
 from __future__ import annotations
@@ -38,7 +47,7 @@ from correspondence.refine import (
 )
 from correspondence.symmetry import SYMMETRY_CRITERIA, choose_candidate, sign_flip_candidates
 
-__all__ = ["FMOptions", "match_fm"]
+__all__ = ["FMOptions", "laplacian_commutativity", "match_fm"]
 
 
 @dataclass(frozen=True)
@@ -47,8 +56,9 @@ class FMOptions:
 
     n_eig: int = 100
     """Eigenpairs computed per mesh (and final ZoomOut size)."""
-    k_opt: int = 30
-    """Basis size in which the energy is optimised."""
+    k_opt: int | tuple[int, ...] = (20, 30)
+    """Basis size(s) in which the energy is optimised; with several, each start is refined
+    and the one with the best Laplacian commutativity is kept."""
     n_wks: int = 50
     """WKS energies."""
     n_hks: int = 16
@@ -98,10 +108,30 @@ class FMOptions:
             raise InvalidOptionError(
                 f"symmetry {self.symmetry!r} unknown; valid: {', '.join(SYMMETRY_CRITERIA)}"
             )
-        if not 2 <= self.k_opt <= self.n_eig:
-            raise InvalidOptionError(f"k_opt={self.k_opt} must lie in [2, n_eig={self.n_eig}]")
+        starts = self.starts
+        if not starts or not all(2 <= k <= self.n_eig for k in starts):
+            raise InvalidOptionError(
+                f"k_opt={self.k_opt} must be one or more sizes in [2, n_eig={self.n_eig}]"
+            )
         if self.n_wks < 1:
             raise InvalidOptionError(f"n_wks must be >= 1, got {self.n_wks}")
+
+    @property
+    def starts(self) -> tuple[int, ...]:
+        """The basis sizes of the optimisation starts."""
+        k = self.k_opt
+        return (int(k),) if isinstance(k, int | np.integer) else tuple(int(x) for x in k)
+
+
+def laplacian_commutativity(C_ts: np.ndarray, evals_s: np.ndarray, evals_t: np.ndarray) -> float:
+    """``‖C Λ_s − Λ_t C‖² / ‖C‖²`` (eigenvalues as the spectra store them, area-normalised).
+
+    An isometry's map commutes with the Laplacians, so among refined candidate maps of one pair
+    the smallest value marks the most isometric one (the model-selection use in ZoomOut).
+    """
+    k_t, k_s = C_ts.shape
+    D = C_ts * evals_s[None, :k_s] - evals_t[:k_t, None] * C_ts
+    return float(np.sum(D**2) / max(np.sum(C_ts**2), 1e-300))
 
 
 def _descriptors(spec: Spectrum, opts: FMOptions, landmarks: np.ndarray | None) -> np.ndarray:
@@ -203,6 +233,49 @@ def _check_landmarks(
     return ls, lt
 
 
+def _disambiguate(
+    C: np.ndarray,
+    src: Spectrum,
+    tgt: Spectrum,
+    source: Mesh,
+    target: Mesh,
+    opts: FMOptions,
+    k_final: int,
+    sub: np.ndarray | None,
+    landmarks: tuple[np.ndarray | None, np.ndarray | None],
+    descriptors: tuple[np.ndarray, np.ndarray],
+    info: dict,
+) -> np.ndarray:
+    """The symmetry candidate of ``C`` that ``opts.symmetry`` ranks best (briefly refined)."""
+    candidates = sign_flip_candidates(C, src.evals, opts.n_flips)
+    probe_sub = sub if sub is not None else np.arange(target.n_vertices)
+    probes = [
+        zoomout(
+            c,
+            src,
+            tgt,
+            k_final=min(opts.k_probe, k_final),
+            step=opts.zoomout_step,
+            target_subset=probe_sub,
+            full_result=False,
+        )
+        for c in candidates
+    ]
+    ls, lt = landmarks
+    best, scores = choose_candidate(
+        [p.target_to_source for p in probes],
+        source,
+        target,
+        criterion=opts.symmetry,
+        target_ids=probe_sub,
+        landmarks=(ls, lt) if ls is not None and lt is not None else None,
+        descriptors=descriptors,
+    )
+    info.setdefault("symmetry_scores", []).append(scores)
+    info.setdefault("symmetry_choice", []).append(best)
+    return probes[best].C_ts
+
+
 def match_fm(source: Mesh, target: Mesh, opts: FMOptions) -> Correspondence:
     """Functional-map correspondence; see :class:`FMOptions` for the knobs."""
     timer = Timer()
@@ -216,65 +289,51 @@ def match_fm(source: Mesh, target: Mesh, opts: FMOptions) -> Correspondence:
     if opts.upright > 0:
         d_s, d_t = _with_heights(d_s, d_t, source, target, src, tgt, opts.upright)
     timer.lap("descriptors")
-    k = opts.k_opt
     use_orient = opts.orientation != "none" and not (src.robust or tgt.robust)
-    problem = build_problem(
-        evals_s=src.evals,
-        evecs_s=src.evecs,
-        mass_s=src.mass,
-        evals_t=tgt.evals,
-        evecs_t=tgt.evecs,
-        mass_t=tgt.mass,
-        descr_s=d_s,
-        descr_t=d_t,
-        k_s=k,
-        k_t=k,
-        op_step=opts.op_step,
-        orientation=opts.orientation if use_orient else "none",
-        geometry_s=_unit_geometry(source),
-        geometry_t=_unit_geometry(target),
-    )
-    timer.lap("operators")
-    C = solve_fmap(problem, opts.weights, max_iter=opts.max_iter)
-    timer.lap("optimise")
-    info: dict = {}
     k_final = min(opts.n_eig, src.evecs.shape[1], tgt.evecs.shape[1])
     sub = None
     if 0 < opts.n_subsample < target.n_vertices:
         sub = _target_sample(target, opts.n_subsample, lt)
-    if opts.symmetry != "off" and opts.n_flips > 0:
-        candidates = sign_flip_candidates(C, src.evals, opts.n_flips)
-        probe_sub = sub if sub is not None else np.arange(target.n_vertices)
-        probes = [
-            zoomout(
-                c,
-                src,
-                tgt,
-                k_final=min(opts.k_probe, k_final),
-                step=opts.zoomout_step,
-                target_subset=probe_sub,
-                full_result=False,
-            )
-            for c in candidates
-        ]
-        best, scores = choose_candidate(
-            [p.target_to_source for p in probes],
-            source,
-            target,
-            criterion=opts.symmetry,
-            target_ids=probe_sub,
-            landmarks=(ls, lt) if ls is not None and lt is not None else None,
-            descriptors=(d_s, d_t),
-        )
-        info["symmetry_scores"] = scores
-        info["symmetry_choice"] = best
-        C = probes[best].C_ts
-        timer.lap("symmetry")
     src_sub = None
     if 0 < opts.n_subsample < source.n_vertices:
         src_sub = _target_sample(source, opts.n_subsample, ls)
-    refined = _refine(C, src, tgt, opts, k_final, sub, src_sub)
-    timer.lap("refine")
+    info: dict = {}
+    best: tuple[float, Refined] | None = None
+    for k in opts.starts:
+        problem = build_problem(
+            evals_s=src.evals,
+            evecs_s=src.evecs,
+            mass_s=src.mass,
+            evals_t=tgt.evals,
+            evecs_t=tgt.evecs,
+            mass_t=tgt.mass,
+            descr_s=d_s,
+            descr_t=d_t,
+            k_s=k,
+            k_t=k,
+            op_step=opts.op_step,
+            orientation=opts.orientation if use_orient else "none",
+            geometry_s=_unit_geometry(source),
+            geometry_t=_unit_geometry(target),
+        )
+        timer.lap("operators")
+        C = solve_fmap(problem, opts.weights, max_iter=opts.max_iter)
+        timer.lap("optimise")
+        if opts.symmetry != "off" and opts.n_flips > 0:
+            C = _disambiguate(
+                C, src, tgt, source, target, opts, k_final, sub, (ls, lt), (d_s, d_t), info
+            )
+            timer.lap("symmetry")
+        refined = _refine(C, src, tgt, opts, k_final, sub, src_sub)
+        timer.lap("refine")
+        score = laplacian_commutativity(refined.C_ts, src.evals, tgt.evals)
+        info.setdefault("start_scores", []).append(score)
+        if best is None or score < best[0]:
+            best = (score, refined)
+            info["start_choice"] = k
+    assert best is not None
+    refined = best[1]
+    timer.lap("select")
     s2t = refined.source_to_target
     if s2t is None:
         s2t = invert_nearest(refined.target_to_source, src, tgt, refined.C_ts)

@@ -219,3 +219,38 @@ def test_metrics_on_exact_and_wrong_maps(bumpy: cr.Mesh) -> None:
     assert region_iou(flipped, region, region) < 0.1
     assert coverage(ident, n) == 1.0 and coverage(np.zeros(n, int), n) == 1 / n
     assert bijectivity(ident, ident) == 1.0
+
+
+def test_laplacian_commutativity_is_zero_for_an_isometry_and_grows_with_mixing(
+    bumpy: cr.Mesh,
+) -> None:
+    from correspondence.laplacian import mesh_spectrum
+    from correspondence.pipeline import laplacian_commutativity
+
+    spec = mesh_spectrum(bumpy, 30)
+    k = 20
+    assert laplacian_commutativity(np.eye(k), spec.evals, spec.evals) == pytest.approx(0, abs=1e-12)
+    rng = np.random.default_rng(0)
+    Q, _ = np.linalg.qr(rng.normal(size=(k, k)))
+    # Mixing far-apart frequencies costs more than mixing neighbours.
+    near = np.eye(k)
+    near[[5, 6]] = near[[6, 5]]
+    far = np.eye(k)
+    far[[1, 19]] = far[[19, 1]]
+    scores = [laplacian_commutativity(C, spec.evals, spec.evals) for C in (near, far, Q)]
+    assert 0 < scores[0] < scores[1]
+    assert scores[2] > scores[0]
+
+
+def test_several_optimisation_starts_report_their_choice(bumpy: cr.Mesh) -> None:
+    perm = np.random.default_rng(3).permutation(bumpy.n_vertices)
+    res = cr.match(bumpy, bumpy.permuted(perm), k_opt=(10, 20), n_eig=40)
+    assert res.info is not None and res.info["start_choice"] in (10, 20)
+    assert len(res.info["start_scores"]) == 2
+    assert np.mean(res.target_to_source == perm) > 0.9
+    one = cr.match(bumpy, bumpy.permuted(perm), k_opt=20, n_eig=40)
+    assert one.info is not None and one.info["start_choice"] == 20
+    with pytest.raises(cr.InvalidOptionError, match="k_opt"):
+        cr.match(bumpy, bumpy, k_opt=(1, 20))
+    with pytest.raises(cr.InvalidOptionError, match="k_opt"):
+        cr.match(bumpy, bumpy, k_opt=())
