@@ -84,6 +84,10 @@ def robust_rigid_transform(
     threshold: float | None = None,
     n_hypotheses: int = 200,
     refine_iters: int = 10,
+    min_inlier_fraction: float = 0.5,
+    max_widening: int = 2,
+    prior_rotation: np.ndarray | None = None,
+    slender: float = 0.25,
     seed: int = 0,
 ) -> RigidFit:
     """Rigid transform of matched points that tolerates a large fraction of wrong matches.
@@ -93,12 +97,27 @@ def robust_rigid_transform(
     would be dragged off), then iteratively reweighted Kabsch with Tukey's biweight at the
     inlier threshold. Breakdown is well beyond 50 % outliers when the inliers are consistent.
 
+    The threshold adapts to the noise of the matches: when fewer than ``min_inlier_fraction``
+    of them agree with the best hypothesis it is doubled (at most ``max_widening`` times) and
+    the search repeated. Without this, a slender region whose matches scatter by about its own
+    diameter was fitted to the 30 % that happened to agree on a roll about its axis: on
+    reconstructed pliers handles (matches 10 mm off, handle 12 mm thick) the fit turned the
+    handle 105-160° about its axis, which put every transferred grasp under the table.
+
     Args:
         P: ``(k, 3)`` source points (k >= 3).
         Q: ``(k, 3)`` matches.
         threshold: inlier distance, m; default 15 % of the region's RMS radius, at least 3 mm.
-        n_hypotheses: RANSAC samples.
+        n_hypotheses: RANSAC samples per threshold.
         refine_iters: IRLS iterations.
+        min_inlier_fraction: share of matches the fit should explain before the threshold stops
+            widening.
+        max_widening: how many times the threshold may be doubled.
+        prior_rotation: ``(3, 3)`` rotation (e.g. the fit of the whole object) that supplies
+            the roll of a slender region about its long axis, which its own matches leave
+            undetermined: the fitted long axis is kept and the roll taken from the prior.
+        slender: a region is slender when the variance across its long axis is below this
+            share of the variance along it (a pliers handle region: 0.19, a cable plug: 0.18).
         seed: RANSAC sampling seed.
     """
     P = np.asarray(P, dtype=float)
@@ -109,16 +128,20 @@ def robust_rigid_transform(
         radius = np.sqrt(((P - P.mean(axis=0)) ** 2).sum(axis=1).mean())
         threshold = max(0.003, 0.15 * radius)
     rng = np.random.default_rng(seed)
-    best_T, best_count = kabsch(P, Q), -1
-    for _ in range(n_hypotheses):
-        idx = rng.choice(len(P), 3, replace=False)
-        a = P[idx]
-        if np.linalg.norm(np.cross(a[1] - a[0], a[2] - a[0])) < 1e-8:
-            continue
-        T = kabsch(a, Q[idx])
-        count = int((np.linalg.norm(_apply(T, P) - Q, axis=1) < threshold).sum())
-        if count > best_count:
-            best_T, best_count = T, count
+    for widening in range(max_widening + 1):
+        best_T, best_count = kabsch(P, Q), -1
+        for _ in range(n_hypotheses):
+            idx = rng.choice(len(P), 3, replace=False)
+            a = P[idx]
+            if np.linalg.norm(np.cross(a[1] - a[0], a[2] - a[0])) < 1e-8:
+                continue
+            T = kabsch(a, Q[idx])
+            count = int((np.linalg.norm(_apply(T, P) - Q, axis=1) < threshold).sum())
+            if count > best_count:
+                best_T, best_count = T, count
+        if best_count >= min_inlier_fraction * len(P) or widening == max_widening:
+            break
+        threshold *= 2.0
     T = best_T
     for _ in range(refine_iters):
         r = np.linalg.norm(_apply(T, P) - Q, axis=1)
@@ -127,10 +150,36 @@ def robust_rigid_transform(
         if w.sum() < 1e-9:
             break
         T = kabsch(P, Q, w)
+    if prior_rotation is not None:
+        T = _roll_from_prior(T, P, Q, threshold, np.asarray(prior_rotation), slender)
     r = np.linalg.norm(_apply(T, P) - Q, axis=1)
     inl = r < threshold
     rms = float(np.sqrt((r[inl] ** 2).mean())) if inl.any() else float("inf")
     return RigidFit(T, inl, rms, float(threshold))
+
+
+def _roll_from_prior(
+    T: np.ndarray, P: np.ndarray, Q: np.ndarray, threshold: float, R0: np.ndarray, slender: float
+) -> np.ndarray:
+    """Keep ``T``'s image of the long axis of a slender ``P``, take the roll about it from R0."""
+    w = (1 - np.clip(np.linalg.norm(_apply(T, P) - Q, axis=1) / threshold, 0.0, 1.0) ** 2) ** 2
+    if w.sum() < 1e-9:
+        w = np.ones(len(P))
+    w = w / w.sum()
+    cp = w @ P
+    evals, evecs = np.linalg.eigh(np.cov(P.T))  # the region's shape, not just its inliers'
+    if evals[0] + evals[1] >= slender * evals[2]:
+        return T
+    e = evecs[:, 2]
+    a, b = R0 @ e, T[:3, :3] @ e
+    # The smallest rotation taking the prior's long axis onto the fitted one.
+    v, c = np.cross(a, b), float(a @ b)
+    K = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    align = np.eye(3) + K + K @ K / (1.0 + c) if c > -1 + 1e-9 else T[:3, :3] @ R0.T
+    out = np.eye(4)
+    out[:3, :3] = align @ R0
+    out[:3, 3] = w @ Q - out[:3, :3] @ cp
+    return out
 
 
 # -- finger contacts by ray casting ----------------------------------------------------------------
@@ -217,6 +266,9 @@ class ReplanParams:
         psi: penalty Ψ added when the grasp is unreachable (IK fails).
         collision_penalty: added per target point inside the palm or finger boxes (/10).
         miss_penalty: contact error (in contact_scale units) of a pad that touches nothing.
+            A miss is a certain failure, so it outweighs any collision count: at 5 the search
+            lifted a grasp off a reconstructed pliers handle (24 perceived points in the finger
+            boxes cost 2.4, both pads missing 2.0) and the fingers closed on air.
         contact_scale: m.
         trust_translation: m.
         trust_rotation: rad.
@@ -229,7 +281,7 @@ class ReplanParams:
     mu2: float = 0.8
     psi: float = 100.0
     collision_penalty: float = 1.0
-    miss_penalty: float = 5.0
+    miss_penalty: float = 50.0
     contact_scale: float = 0.01
     trust_translation: float = 0.05
     trust_rotation: float = 0.6
@@ -394,6 +446,7 @@ def transfer_grasp(
     *,
     replan_params: ReplanParams | None = ReplanParams(),
     max_grasps: int = 50,
+    n_rescue: int = 5,
     seed: int = 0,
 ) -> TransferResult:
     """Algorithm 1 of the paper.
@@ -406,11 +459,14 @@ def transfer_grasp(
         reachable: IK check of a tool pose.
         replan_params: None skips re-planning.
         max_grasps: how many ranked grasps to try before giving up.
+        n_rescue: when none of them passes IK, how many of the best are re-planned (whose
+            cost carries the unreachability penalty Ψ) before giving up.
         seed: seed of the robust fit and the re-planning search.
 
     Raises:
         EmptyRegionError: the model has no grasps or no region vertices.
-        UnreachableGraspError: none of the first ``max_grasps`` transferred grasps is reachable.
+        UnreachableGraspError: none of the first ``max_grasps`` transferred grasps is reachable,
+            and re-planning the first ``n_rescue`` finds no reachable pose either.
     """
     grasps = model.grasps
     if len(grasps) == 0 or len(model.region_vertex_ids) < 3:
@@ -418,39 +474,49 @@ def transfer_grasp(
     src_world = model.vertices_world
     V_X = src_world[model.region_vertex_ids]
     V_Y = target_vertices[source_to_target[model.region_vertex_ids]]
-    fit = robust_rigid_transform(V_X, V_Y, seed=seed)
+    # The whole object's fit settles what the region's matches leave open (see kabsch's prior).
+    whole = robust_rigid_transform(src_world, target_vertices[source_to_target], seed=seed)
+    fit = robust_rigid_transform(V_X, V_Y, prior_rotation=whole.T[:3, :3], seed=seed)
     T = fit.T
+    params = None
+    if replan_params is not None:
+        params = ReplanParams(**{**replan_params.__dict__, "seed": seed})
+    n = min(max_grasps, len(grasps))
     tried, chosen = 0, -1
-    for i in range(min(max_grasps, len(grasps))):
+    for i in range(n):
         tried += 1
         if reachable(T @ grasps.T_world_tool[i]):
             chosen = i
             break
+    rp: ReplanResult | None = None
+    if chosen < 0 and params is not None:
+        # Eq. 2's Ψ: a transferred grasp that fails IK is not lost yet. A noisy region fit
+        # tilts every grasp alike (on reconstructed pliers handles all 11 went under the
+        # table), and the re-planning pulls a grasp back onto its matched contacts.
+        for i in range(min(n_rescue, n)):
+            rescued = _replan_transferred(model, i, T, target_vertices, target_faces,
+                                          source_to_target, reachable, params)  # fmt: skip
+            if rescued.reachable:
+                chosen, rp = i, rescued
+                break
     if chosen < 0:
         raise UnreachableGraspError(
             f"none of the first {tried} transferred grasps of {model.region_name or 'the region'} "
             f"passes the IK check"
+            + (f", nor does re-planning rescue the first {min(n_rescue, n)}" if params else "")
         )
     g_Y = T @ grasps.T_world_tool[chosen]
     opening = float(grasps.opening[chosen])
-    # p_Y: the source contacts' nearest source vertices, mapped to the target.
-    nearest = cKDTree(src_world).query(grasps.contacts_world[chosen])[1]
-    p_Y = target_vertices[source_to_target[nearest]]
-    if replan_params is None:
+    p_Y = _matched_contacts(model, chosen, target_vertices, source_to_target)
+    if params is None:
         c, _ = finger_contacts(target_vertices, target_faces, g_Y, opening)
         err = float(np.linalg.norm(c - p_Y, axis=1).mean())
         return TransferResult(
             g_Y, opening, T, fit.rms, float(fit.inliers.mean()), chosen, tried, p_Y, err, err, True
         )
-    rp = replan(
-        g_Y,
-        p_Y,
-        target_vertices,
-        target_faces,
-        opening,
-        reachable,
-        params=ReplanParams(**{**replan_params.__dict__, "seed": seed}),
-    )
+    if rp is None:
+        rp = _replan_transferred(model, chosen, T, target_vertices, target_faces,
+                                 source_to_target, reachable, params)  # fmt: skip
     final = rp.T_world_tool if rp.reachable else g_Y
     return TransferResult(
         final,
@@ -464,4 +530,33 @@ def transfer_grasp(
         rp.contact_error_before,
         rp.contact_error_after if rp.reachable else rp.contact_error_before,
         True,
+    )
+
+
+def _matched_contacts(
+    model, index: int, target_vertices: np.ndarray, source_to_target: np.ndarray
+) -> np.ndarray:
+    """p_Y: the source contacts' nearest source vertices, mapped to the target (2, 3)."""
+    nearest = cKDTree(model.vertices_world).query(model.grasps.contacts_world[index])[1]
+    return target_vertices[source_to_target[nearest]]
+
+
+def _replan_transferred(
+    model,
+    index: int,
+    T_region: np.ndarray,
+    target_vertices: np.ndarray,
+    target_faces: np.ndarray,
+    source_to_target: np.ndarray,
+    reachable: Reachable,
+    params: ReplanParams,
+) -> ReplanResult:
+    return replan(
+        T_region @ model.grasps.T_world_tool[index],
+        _matched_contacts(model, index, target_vertices, source_to_target),
+        target_vertices,
+        target_faces,
+        float(model.grasps.opening[index]),
+        reachable,
+        params=params,
     )

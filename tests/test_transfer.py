@@ -58,6 +58,62 @@ def test_robust_fit_recovers_transform_with_30_percent_outliers(seed):
     assert np.linalg.norm(naive[:3, 3] - T[:3, 3]) > 5e-3
 
 
+def _capsule_points(rng, n=400, length=0.07, radius=0.006):
+    """A slender region: points on a horizontal cylinder along x (a pliers handle)."""
+    x = rng.uniform(-length / 2, length / 2, n)
+    a = rng.uniform(0, 2 * np.pi, n)
+    return np.stack([x, radius * np.cos(a), radius * np.sin(a)], axis=1)
+
+
+def _tilt_deg(T):
+    return float(np.rad2deg(np.arccos(np.clip(T[2, 2], -1.0, 1.0))))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_slender_region_takes_its_roll_from_the_prior(seed):
+    # Matches that slid 30 deg around the handle (as noisy maps of a tube do) fit a rolled
+    # handle best; the prior (the whole object's fit, here a pure yaw) settles the roll, the
+    # yaw stays the data's.
+    rng = np.random.default_rng(seed)
+    P = _capsule_points(rng)
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("z", 40, degrees=True).as_matrix()
+    T[:3, 3] = [0.5, 0.1, 0.01]
+    slid = P @ Rotation.from_euler("x", 30, degrees=True).as_matrix().T
+    Q = slid @ T[:3, :3].T + T[:3, 3] + rng.normal(scale=0.002, size=P.shape)
+    prior = Rotation.from_euler("z", 25, degrees=True).as_matrix()  # 15 deg off in yaw
+    free = robust_rigid_transform(P, Q, seed=seed)
+    fit = robust_rigid_transform(P, Q, prior_rotation=prior, seed=seed)
+    assert _tilt_deg(free.T) == pytest.approx(30.0, abs=3.0)
+    assert _tilt_deg(fit.T) < 2.0
+    yaw = Rotation.from_matrix(fit.T[:3, :3]).as_euler("zyx", degrees=True)[0]
+    assert yaw == pytest.approx(40.0, abs=2.0)
+    assert np.linalg.norm(fit.T[:3, 3] - T[:3, 3]) < 4e-3
+
+
+def test_prior_leaves_a_thick_region_alone():
+    rng = np.random.default_rng(3)
+    P = rng.uniform(-0.03, 0.03, size=(300, 3))
+    T = _random_T(rng)
+    Q = P @ T[:3, :3].T + T[:3, 3] + rng.normal(scale=5e-4, size=P.shape)
+    a = robust_rigid_transform(P, Q, seed=0)
+    b = robust_rigid_transform(P, Q, prior_rotation=np.eye(3), seed=0)
+    np.testing.assert_allclose(a.T, b.T)
+
+
+def test_threshold_widens_until_half_the_matches_agree():
+    # Noise of 6 mm against the default 3 mm threshold: the fit widens instead of keeping
+    # the few matches that happen to agree.
+    rng = np.random.default_rng(4)
+    P = rng.uniform(-0.02, 0.02, size=(300, 3))
+    Q = P + rng.normal(scale=0.006, size=P.shape)
+    fit = robust_rigid_transform(P, Q, seed=0)
+    assert fit.threshold > 0.003
+    assert fit.inliers.mean() >= 0.5
+    narrow = robust_rigid_transform(P, Q, max_widening=0, seed=0)
+    assert narrow.inliers.mean() < 0.5
+
+
 def test_robust_fit_rejects_too_few_points():
     with pytest.raises(EmptyRegionError):
         robust_rigid_transform(np.zeros((2, 3)), np.zeros((2, 3)))
