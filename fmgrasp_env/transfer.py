@@ -84,8 +84,6 @@ def robust_rigid_transform(
     threshold: float | None = None,
     n_hypotheses: int = 200,
     refine_iters: int = 10,
-    min_inlier_fraction: float = 0.5,
-    max_widening: int = 2,
     prior_rotation: np.ndarray | None = None,
     slender: float = 0.25,
     seed: int = 0,
@@ -97,25 +95,23 @@ def robust_rigid_transform(
     would be dragged off), then iteratively reweighted Kabsch with Tukey's biweight at the
     inlier threshold. Breakdown is well beyond 50 % outliers when the inliers are consistent.
 
-    The threshold adapts to the noise of the matches: when fewer than ``min_inlier_fraction``
-    of them agree with the best hypothesis it is doubled (at most ``max_widening`` times) and
-    the search repeated. Without this, a slender region whose matches scatter by about its own
-    diameter was fitted to the 30 % that happened to agree on a roll about its axis: on
-    reconstructed pliers handles (matches 10 mm off, handle 12 mm thick) the fit turned the
-    handle 105-160° about its axis, which put every transferred grasp under the table.
+    A slender region whose matches scatter by about its own diameter leaves its roll to
+    chance: on reconstructed pliers handles (matches 10 mm off, handle 12 mm thick) the fit
+    turned the handle 105-160° about its axis and put every transferred grasp under the
+    table. ``prior_rotation`` settles that roll. (Widening the threshold until half the
+    matches agree fixed the roll too, but let a plug's matches that slid along the cable into
+    the fit: FM cable lifts fell from 9 to 6 of 12.)
 
     Args:
         P: ``(k, 3)`` source points (k >= 3).
         Q: ``(k, 3)`` matches.
         threshold: inlier distance, m; default 15 % of the region's RMS radius, at least 3 mm.
-        n_hypotheses: RANSAC samples per threshold.
+        n_hypotheses: RANSAC samples.
         refine_iters: IRLS iterations.
-        min_inlier_fraction: share of matches the fit should explain before the threshold stops
-            widening.
-        max_widening: how many times the threshold may be doubled.
-        prior_rotation: ``(3, 3)`` rotation (e.g. the fit of the whole object) that supplies
-            the roll of a slender region about its long axis, which its own matches leave
-            undetermined: the fitted long axis is kept and the roll taken from the prior.
+        prior_rotation: ``(3, 3)`` rotation that supplies the roll of a slender region about its
+            long axis, which its own matches leave undetermined: the fitted long axis is kept
+            and the roll taken from the prior (:func:`transfer_grasp` passes the whole
+            object's yaw, see :func:`_table_prior`).
         slender: a region is slender when the variance across its long axis is below this
             share of the variance along it (a pliers handle region: 0.19, a cable plug: 0.18).
         seed: RANSAC sampling seed.
@@ -128,20 +124,16 @@ def robust_rigid_transform(
         radius = np.sqrt(((P - P.mean(axis=0)) ** 2).sum(axis=1).mean())
         threshold = max(0.003, 0.15 * radius)
     rng = np.random.default_rng(seed)
-    for widening in range(max_widening + 1):
-        best_T, best_count = kabsch(P, Q), -1
-        for _ in range(n_hypotheses):
-            idx = rng.choice(len(P), 3, replace=False)
-            a = P[idx]
-            if np.linalg.norm(np.cross(a[1] - a[0], a[2] - a[0])) < 1e-8:
-                continue
-            T = kabsch(a, Q[idx])
-            count = int((np.linalg.norm(_apply(T, P) - Q, axis=1) < threshold).sum())
-            if count > best_count:
-                best_T, best_count = T, count
-        if best_count >= min_inlier_fraction * len(P) or widening == max_widening:
-            break
-        threshold *= 2.0
+    best_T, best_count = kabsch(P, Q), -1
+    for _ in range(n_hypotheses):
+        idx = rng.choice(len(P), 3, replace=False)
+        a = P[idx]
+        if np.linalg.norm(np.cross(a[1] - a[0], a[2] - a[0])) < 1e-8:
+            continue
+        T = kabsch(a, Q[idx])
+        count = int((np.linalg.norm(_apply(T, P) - Q, axis=1) < threshold).sum())
+        if count > best_count:
+            best_T, best_count = T, count
     T = best_T
     for _ in range(refine_iters):
         r = np.linalg.norm(_apply(T, P) - Q, axis=1)
@@ -474,9 +466,8 @@ def transfer_grasp(
     src_world = model.vertices_world
     V_X = src_world[model.region_vertex_ids]
     V_Y = target_vertices[source_to_target[model.region_vertex_ids]]
-    # The whole object's fit settles what the region's matches leave open (see kabsch's prior).
-    whole = robust_rigid_transform(src_world, target_vertices[source_to_target], seed=seed)
-    fit = robust_rigid_transform(V_X, V_Y, prior_rotation=whole.T[:3, :3], seed=seed)
+    fit = robust_rigid_transform(V_X, V_Y, prior_rotation=_table_prior(model, source_to_target,
+                                 target_vertices, seed), seed=seed)  # fmt: skip
     T = fit.T
     params = None
     if replan_params is not None:
@@ -531,6 +522,24 @@ def transfer_grasp(
         rp.contact_error_after if rp.reachable else rp.contact_error_before,
         True,
     )
+
+
+def _table_prior(
+    model, source_to_target: np.ndarray, target_vertices: np.ndarray, seed: int
+) -> np.ndarray:
+    """The rotation a slender region's roll falls back on: the whole object's yaw.
+
+    Both shapes rest on the table, so world z is the one direction their frames share; the
+    object turned about it when it was placed. Only the yaw of the whole object's fit is
+    kept: its tilt is itself ill-posed for a long thin object (a bent cable's fit can roll
+    about the cable), and the region's own fit supplies the long axis.
+    """
+    whole = robust_rigid_transform(
+        model.vertices_world, target_vertices[source_to_target], seed=seed
+    ).T[:3, :3]
+    yaw = float(np.arctan2(whole[1, 0] - whole[0, 1], whole[0, 0] + whole[1, 1]))
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def _matched_contacts(
