@@ -178,6 +178,7 @@ def build_grasp_model(
     gripper: GripperGeometry = PG70,
     region_name: str = "",
     weight_by_com: bool = False,
+    region_margin: float | None = None,
 ) -> GraspModel:
     """Plan LoCoMo grasps on the whole source mesh and keep those inside the region.
 
@@ -198,6 +199,13 @@ def build_grasp_model(
             Off by default: in the simulator the pure LoCoMo ranking's best feasible grasp
             passes lift, rotation and shake on every family's default region, while the
             weighting prefers pinching the cable plug end to end, which turns in the pads.
+        region_margin: contacts are chosen at least this far (m) from the rest of the surface,
+            so that the pads' contact patches stay in the region after re-planning (default:
+            half the pad width, 15 mm); the whole region is used when the margin leaves no
+            grasp. Without it the best-ranked
+            grasps of the pipe's hand-wheel cluster took the valve body at the cluster's edge,
+            and the pads settled on the valve below it: the oracle failed the part test on 7
+            of 12 pipe trials, 0 of 12 with it (and passed the shake on 7 instead of 3).
 
     Raises:
         EmptyRegionError: the region is empty or no collision-free grasp fits in it.
@@ -212,16 +220,21 @@ def build_grasp_model(
         )
     T = np.eye(4) if T_world_object is None else np.asarray(T_world_object, dtype=np.float64)
     V = _transform(T, mesh.vertices)
-    grasps = plan_grasps_on_mesh(
-        V,
-        mesh.faces,
-        com_world=centre_of_mass(V, mesh.faces) if weight_by_com else None,
-        table_height=table_height,
-        params=params,
-        gripper=gripper,
-        contact_vertex_ids=ids,
-    )
-    grasps = filter_grasps_in_region(grasps, ids)
+    margin = 0.5 * gripper.finger_size[0] if region_margin is None else float(region_margin)
+    inner = _interior(V, ids, margin)
+    for contact_ids in [inner, ids] if 0 < len(inner) < len(ids) else [ids]:
+        grasps = plan_grasps_on_mesh(
+            V,
+            mesh.faces,
+            com_world=centre_of_mass(V, mesh.faces) if weight_by_com else None,
+            table_height=table_height,
+            params=params,
+            gripper=gripper,
+            contact_vertex_ids=contact_ids,
+        )
+        grasps = filter_grasps_in_region(grasps, ids)
+        if len(grasps):
+            break
     if len(grasps) == 0:
         raise EmptyRegionError(
             f"no collision-free grasp of the gripper (max opening {gripper.max_opening:.3f} m) "
@@ -235,6 +248,17 @@ def build_grasp_model(
         region_name=region_name,
         table_height=float(table_height),
     )
+
+
+def _interior(vertices: np.ndarray, region_ids: np.ndarray, margin: float) -> np.ndarray:
+    """The region's vertices at least ``margin`` from every vertex outside it."""
+    outside = np.setdiff1d(np.arange(len(vertices)), region_ids)
+    if margin <= 0 or len(outside) == 0:
+        return region_ids
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(vertices[outside]).query(vertices[region_ids])
+    return region_ids[d >= margin]
 
 
 def build_region_grasp_model(

@@ -307,3 +307,21 @@ def test_first_feasible_skips_rejected_grasps():
     assert k > 0 and top_z[k] > limit and np.all(top_z[:k] <= limit)
     with pytest.raises(EmptyRegionError, match="feasible"):
         model.first_feasible(lambda T, opening: False)
+
+
+def test_contacts_keep_a_margin_from_the_region_edge_when_they_can():
+    mesh = box_mesh()
+    region = np.flatnonzero(mesh.vertices[:, 1] > 0.0)
+    outside = mesh.vertices[np.setdiff1d(np.arange(mesh.n_vertices), region)]
+
+    def edge_distance(model):
+        c = model.vertices_world[model.grasps.contact_ids].reshape(-1, 3)
+        return np.min(np.linalg.norm(c[:, None] - outside[None], axis=2), axis=1)
+
+    plain = build_grasp_model(mesh, region, region_margin=0.0)
+    kept = build_grasp_model(mesh, region, region_margin=0.01)
+    assert edge_distance(plain).min() < 0.01  # the edge of the region is a candidate...
+    assert edge_distance(kept).min() >= 0.01 - 1e-9  # ...unless the margin rules it out
+    # A margin wider than the region falls back to the whole region rather than failing.
+    wide = build_grasp_model(mesh, region, region_margin=1.0)
+    assert len(wide) == len(plain)
