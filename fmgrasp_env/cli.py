@@ -161,6 +161,7 @@ def _run_and_report(args: argparse.Namespace, specs, *, sweep: bool) -> int:
         ray_address=args.ray,
         perception=args.perception,
         video_dir=args.video,
+        video_failures=args.video_failures,
     )
     keys = {s.key for s in specs}
     mine = [r for r in rows if ev._row_key(r) in keys]
@@ -255,6 +256,9 @@ def _common_run_args(p: argparse.ArgumentParser, *, trials: int, out: str = "res
     )
     p.add_argument("--out", default=out)
     p.add_argument("--video", default=None, metavar="DIR", help="save an MP4 per trial")
+    p.add_argument(
+        "--video-failures", action="store_true", help="with --video: keep failed trials' only"
+    )
     p.add_argument("--perception", default="reconstruct", choices=["reconstruct", "true"])
 
 

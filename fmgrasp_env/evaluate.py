@@ -155,9 +155,16 @@ def _fmt(v: Any) -> str:
 
 
 def run_group(
-    specs: Sequence[TrialSpec], perception: str = "reconstruct", video_dir: str | None = None
+    specs: Sequence[TrialSpec],
+    perception: str = "reconstruct",
+    video_dir: str | None = None,
+    video_failures: bool = False,
 ) -> list[dict[str, str]]:
-    """Run trials that share a target and a seed (one reset each, same placement and views)."""
+    """Run trials that share a target and a seed (one reset each, same placement and views).
+
+    With ``video_dir`` every trial is recorded there; ``video_failures`` keeps only the videos
+    of trials that did not pass all four tests.
+    """
     from fmgrasp_env.policies import make_policy
 
     rows = []
@@ -206,10 +213,14 @@ def run_group(
             env.video_path = Path(video_dir) / (
                 f"{spec.object}_c{spec.config}{mag}_{spec.policy}_s{spec.seed}.mp4"
             )
+        video = env.video_path
         try:
             _, _, _, _, si = env.step(grasp.to_action())
         finally:
             env.video_path = None
+        passed = all(bool(si[k]) for k in ("lift", "rotation", "shake", "part"))
+        if video is not None and video_failures and passed:
+            Path(video).unlink(missing_ok=True)
         row.update(
             lift=si["lift"],
             rotate=si["rotation"],
@@ -266,6 +277,7 @@ def run_trials(
     ray_address: str | None = None,
     perception: str = "reconstruct",
     video_dir: str | None = None,
+    video_failures: bool = False,
     progress: bool = True,
 ) -> list[dict[str, str]]:
     """Run the trials not yet in ``out_dir/trials.csv``, append them, return every row.
@@ -278,6 +290,7 @@ def run_trials(
             ``"local"`` for a fresh local instance, or an address) instead of local processes.
         perception: ``reconstruct`` (the paper's) or ``true``.
         video_dir: save one MP4 per trial there.
+        video_failures: keep only the videos of trials that failed a test.
         progress: tqdm bar over trials.
     """
     from tqdm import tqdm
@@ -298,7 +311,7 @@ def run_trials(
         if new_file:
             writer.writeheader()
         bar = tqdm(total=len(todo), disable=not progress, desc="trials", unit="trial")
-        for rows in _iterate(groups, jobs, ray_address, perception, video_dir):
+        for rows in _iterate(groups, jobs, ray_address, perception, video_dir, video_failures):
             for r in rows:
                 writer.writerow(r)
             fh.flush()
@@ -317,8 +330,8 @@ def _sort_key(r: Mapping[str, Any]) -> tuple:
     return (r["object"], int(r["config"]), r["magnitude"], r["policy"], int(r["seed"]))
 
 
-def _iterate(groups, jobs, ray_address, perception, video_dir):
-    args = [(g, perception, video_dir) for g in groups]
+def _iterate(groups, jobs, ray_address, perception, video_dir, video_failures=False):
+    args = [(g, perception, video_dir, video_failures) for g in groups]
     if ray_address is not None:
         try:
             import ray

@@ -118,3 +118,24 @@ def test_csv_is_readable_by_a_person(serial):
         "shake",
         "part",
     ]
+
+
+def test_video_failures_keeps_only_failed_trials(tmp_path):
+    specs = [s for s in _specs() if s.seed == 0]
+    videos = tmp_path / "videos"
+    got = ev.run_trials(
+        specs,
+        tmp_path,
+        jobs=1,
+        perception="true",
+        video_dir=str(videos),
+        video_failures=True,
+        progress=False,
+    )
+    failed = {
+        f"pliers_c1_{r['policy']}_s0.mp4"
+        for r in got
+        if not all(r[t] == "1" for t in ("lift", "rotate", "shake", "part"))
+    }
+    assert failed, "expected the ICP trial to fail a test"
+    assert {p.name for p in videos.glob("*.mp4")} == failed
