@@ -466,8 +466,8 @@ def transfer_grasp(
     src_world = model.vertices_world
     V_X = src_world[model.region_vertex_ids]
     V_Y = target_vertices[source_to_target[model.region_vertex_ids]]
-    fit = robust_rigid_transform(V_X, V_Y, prior_rotation=_table_prior(model, source_to_target,
-                                 target_vertices, seed), seed=seed)  # fmt: skip
+    prior = _table_prior(model, source_to_target, target_vertices, seed)
+    fit = robust_rigid_transform(V_X, V_Y, prior_rotation=prior, seed=seed)
     T = fit.T
     params = None
     if replan_params is not None:
