@@ -165,6 +165,7 @@ def run_group(
     With ``video_dir`` every trial is recorded there; ``video_failures`` keeps only the videos
     of trials that did not pass all four tests.
     """
+    from fmgrasp_env.perception import PerceptionError
     from fmgrasp_env.policies import make_policy
 
     rows = []
@@ -173,10 +174,6 @@ def run_group(
         options: dict[str, Any] = (
             {"config": spec.config} if spec.config >= 0 else {"magnitude": spec.magnitude}
         )
-        _, info = env.reset(seed=spec.seed, options=options)
-        task = info["task"]
-        timings = dict(env.timings)
-        policy = make_policy(spec.policy, seed=spec.seed)
         row: dict[str, Any] = {
             "object": spec.object,
             "config": spec.config,
@@ -184,9 +181,21 @@ def run_group(
             "policy": spec.policy,
             "seed": spec.seed,
             "depth_noise": spec.depth_noise,
-            "time_perception": timings.get("perception", math.nan),
-            "time_planning": timings.get("planning", math.nan),
         }
+        try:
+            _, info = env.reset(seed=spec.seed, options=options)
+        except PerceptionError as exc:
+            # A capture the reconstruction cannot close (noisy depth) fails this trial, not
+            # the whole run.
+            row.update({t: False for t in TESTS})
+            row.update(failure=f"perception: {exc}", ik_feasible=False, reached=False)
+            rows.append({c: _fmt(row.get(c, "")) for c in COLUMNS})
+            continue
+        task = info["task"]
+        timings = dict(env.timings)
+        policy = make_policy(spec.policy, seed=spec.seed)
+        row["time_perception"] = timings.get("perception", math.nan)
+        row["time_planning"] = timings.get("planning", math.nan)
         t0 = time.perf_counter()
         try:
             grasp = policy.plan(task, env.reachable)
@@ -365,8 +374,9 @@ def _iterate(groups, jobs, ray_address, perception, video_dir, video_failures=Fa
 def attribute_failures(rows: list[dict[str, str]]) -> None:
     """Fill ``cause`` for every failed trial, comparing with the oracle on the same trial.
 
-    ``ik`` (no reachable transferred grasp), ``correspondence`` (the oracle passed the test this
-    policy failed), ``planning/physics`` (the oracle failed too), or ``none``.
+    ``perception`` (the target could not be reconstructed), ``ik`` (no reachable transferred
+    grasp), ``correspondence`` (the oracle passed the test this policy failed),
+    ``planning/physics`` (the oracle failed too), or ``none``.
     """
     oracle = {
         (r["object"], r["config"], r["magnitude"], r["seed"], r["depth_noise"]): r
@@ -377,6 +387,9 @@ def attribute_failures(rows: list[dict[str, str]]) -> None:
         passed = [r[t] == "1" for t in TESTS]
         if all(passed):
             r["cause"] = "none"
+            continue
+        if r["failure"].startswith("perception"):
+            r["cause"] = "perception"
             continue
         if r["failure"].startswith("transfer") or r["ik_feasible"] != "1":
             r["cause"] = "ik"

@@ -139,3 +139,21 @@ def test_video_failures_keeps_only_failed_trials(tmp_path):
     }
     assert failed, "expected the ICP trial to fail a test"
     assert {p.name for p in videos.glob("*.mp4")} == failed
+
+
+def test_a_failed_reconstruction_is_a_failed_trial_not_a_failed_run(monkeypatch):
+    from fmgrasp_env.env import FMGraspEnv
+    from fmgrasp_env.perception import PerceptionError
+
+    def reset(self, *, seed=None, options=None):
+        raise PerceptionError("the reconstructed surface is not closed; add views or lower trims")
+
+    monkeypatch.setattr(FMGraspEnv, "reset", reset)
+    specs = ev.trial_specs(["fm", "oracle"], ["pliers"], configs=[1], trials=1)
+    rows = ev.run_group(specs, perception="true")
+    ev.attribute_failures(rows)
+    assert len(rows) == 2
+    for r in rows:
+        assert r["failure"].startswith("perception: the reconstructed surface is not closed")
+        assert r["cause"] == "perception"
+        assert all(r[t] == "0" for t in ("lift", "rotate", "shake", "part"))
