@@ -35,6 +35,11 @@ __all__ = [
     "centre_of_mass",
 ]
 
+#: Default contact margin inside the region, m. Measured: at 15 mm (half the pad width) the
+#: oracle's pipe part test rose from 5 to 12 of 12, but the pliers handle kept 6 of its 11
+#: grasps and the nearly closed pliers C4 lost its lift; 10 mm keeps the handle's best grasp.
+REGION_MARGIN = 0.010
+
 #: Bumped whenever the file layout changes; :meth:`GraspModel.load` refuses other versions.
 FORMAT_VERSION = 1
 
@@ -200,12 +205,10 @@ def build_grasp_model(
             passes lift, rotation and shake on every family's default region, while the
             weighting prefers pinching the cable plug end to end, which turns in the pads.
         region_margin: contacts are chosen at least this far (m) from the rest of the surface,
-            so that the pads' contact patches stay in the region after re-planning (default:
-            half the pad width, 15 mm); the whole region is used when the margin leaves no
-            grasp. Without it the best-ranked
-            grasps of the pipe's hand-wheel cluster took the valve body at the cluster's edge,
-            and the pads settled on the valve below it: the oracle failed the part test on 7
-            of 12 pipe trials, 0 of 12 with it (and passed the shake on 7 instead of 3).
+            so that the pads' contact patches stay in the region after re-planning (default
+            :data:`REGION_MARGIN`); the whole region is used when the margin leaves no grasp.
+            Without it the best-ranked grasps of the pipe's hand-wheel cluster took the valve
+            body at the cluster's edge, and the pads settled on the valve below it.
 
     Raises:
         EmptyRegionError: the region is empty or no collision-free grasp fits in it.
@@ -220,7 +223,7 @@ def build_grasp_model(
         )
     T = np.eye(4) if T_world_object is None else np.asarray(T_world_object, dtype=np.float64)
     V = _transform(T, mesh.vertices)
-    margin = 0.5 * gripper.finger_size[0] if region_margin is None else float(region_margin)
+    margin = REGION_MARGIN if region_margin is None else float(region_margin)
     inner = _interior(V, ids, margin)
     for contact_ids in [inner, ids] if 0 < len(inner) < len(ids) else [ids]:
         grasps = plan_grasps_on_mesh(
