@@ -273,7 +273,7 @@ class ReplanParams:
     mu2: float = 0.8
     psi: float = 100.0
     collision_penalty: float = 1.0
-    miss_penalty: float = 50.0
+    miss_penalty: float = 20.0
     contact_scale: float = 0.01
     trust_translation: float = 0.05
     trust_rotation: float = 0.6
