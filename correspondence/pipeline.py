@@ -45,7 +45,12 @@ from correspondence.refine import (
     spectral_icp,
     zoomout,
 )
-from correspondence.symmetry import SYMMETRY_CRITERIA, choose_candidate, sign_flip_candidates
+from correspondence.symmetry import (
+    SYMMETRY_CRITERIA,
+    choose_candidate,
+    heights,
+    sign_flip_candidates,
+)
 
 __all__ = ["FMOptions", "laplacian_commutativity", "match_fm"]
 
@@ -145,11 +150,6 @@ def _descriptors(spec: Spectrum, opts: FMOptions, landmarks: np.ndarray | None) 
             weights = np.exp(-lam * t)
             parts.append(spec.evecs @ (weights[:, None] * spec.evecs[landmarks].T))
     return normalize_descriptors(np.concatenate(parts, axis=1), spec.mass)
-
-
-def heights(mesh: Mesh) -> np.ndarray:
-    """``(n,)`` height of each vertex above the mesh's lowest point, m."""
-    return mesh.vertices[:, 2] - mesh.vertices[:, 2].min()
 
 
 def _with_heights(
@@ -298,6 +298,7 @@ def match_fm(source: Mesh, target: Mesh, opts: FMOptions) -> Correspondence:
     if 0 < opts.n_subsample < source.n_vertices:
         src_sub = _target_sample(source, opts.n_subsample, ls)
     info: dict = {}
+    geometry_s, geometry_t = _unit_geometry(source), _unit_geometry(target)
     best: tuple[float, Refined] | None = None
     for k in opts.starts:
         problem = build_problem(
@@ -313,8 +314,8 @@ def match_fm(source: Mesh, target: Mesh, opts: FMOptions) -> Correspondence:
             k_t=k,
             op_step=opts.op_step,
             orientation=opts.orientation if use_orient else "none",
-            geometry_s=_unit_geometry(source),
-            geometry_t=_unit_geometry(target),
+            geometry_s=geometry_s,
+            geometry_t=geometry_t,
         )
         timer.lap("operators")
         C = solve_fmap(problem, opts.weights, max_iter=opts.max_iter)

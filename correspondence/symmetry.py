@@ -43,6 +43,7 @@ __all__ = [
     "SYMMETRY_CRITERIA",
     "choose_candidate",
     "displacement",
+    "heights",
     "kabsch",
     "rigid_residual",
     "sign_flip_candidates",
@@ -82,6 +83,11 @@ def kabsch(
     D = np.diag([1.0, 1.0, d if d != 0 else 1.0])
     R = Vt.T @ D @ U.T
     return R, cq - R @ cp
+
+
+def heights(mesh: Mesh) -> np.ndarray:
+    """``(n,)`` height of each vertex above the mesh's lowest point, m."""
+    return mesh.vertices[:, 2] - mesh.vertices[:, 2].min()
 
 
 def rigid_residual(
@@ -157,14 +163,14 @@ def choose_candidate(
     if criterion == "energy" and descriptors is None:
         criterion = "extrinsic"
     ids = np.arange(target.n_vertices) if target_ids is None else np.asarray(target_ids)
+    if criterion == "upright":
+        h_s, h_t = heights(source), heights(target)[ids]
     scores: list[float] = []
     for t2s in target_to_source:
         if criterion == "extrinsic":
             scores.append(displacement(source, target, t2s, target_ids=ids))
         elif criterion == "upright":
-            h_s = source.vertices[:, 2] - source.vertices[:, 2].min()
-            h_t = target.vertices[:, 2] - target.vertices[:, 2].min()
-            d = h_s[t2s] - h_t[ids]
+            d = h_s[t2s] - h_t
             scores.append(float(np.sqrt(np.mean(d**2)) / np.sqrt(source.area)))
         elif criterion == "landmarks":
             assert landmarks is not None
