@@ -150,19 +150,28 @@ def robust_rigid_transform(
     return RigidFit(T, inl, rms, float(threshold))
 
 
+def _long_axis(P: np.ndarray, slender: float = 0.25) -> np.ndarray | None:
+    """Unit long axis of a slender point set ``P (k, 3)``, or None when it is not slender.
+
+    Slender: the variance across the long axis is below ``slender`` times the variance along
+    it (see :func:`robust_rigid_transform`).
+    """
+    evals, evecs = np.linalg.eigh(np.cov(np.asarray(P, dtype=float).T))
+    return evecs[:, 2] if evals[0] + evals[1] < slender * evals[2] else None
+
+
 def _roll_from_prior(
     T: np.ndarray, P: np.ndarray, Q: np.ndarray, threshold: float, R0: np.ndarray, slender: float
 ) -> np.ndarray:
     """Keep ``T``'s image of the long axis of a slender ``P``, take the roll about it from R0."""
+    e = _long_axis(P, slender)
+    if e is None:
+        return T
     w = (1 - np.clip(np.linalg.norm(_apply(T, P) - Q, axis=1) / threshold, 0.0, 1.0) ** 2) ** 2
     if w.sum() < 1e-9:
         w = np.ones(len(P))
     w = w / w.sum()
     cp = w @ P
-    evals, evecs = np.linalg.eigh(np.cov(P.T))  # the region's shape, not just its inliers'
-    if evals[0] + evals[1] >= slender * evals[2]:
-        return T
-    e = evecs[:, 2]
     a, b = R0 @ e, T[:3, :3] @ e
     # The smallest rotation taking the prior's long axis onto the fitted one.
     v, c = np.cross(a, b), float(a @ b)
@@ -466,7 +475,10 @@ def transfer_grasp(
     src_world = model.vertices_world
     V_X = src_world[model.region_vertex_ids]
     V_Y = target_vertices[source_to_target[model.region_vertex_ids]]
-    prior = _table_prior(model, source_to_target, target_vertices, seed)
+    # The whole object's fit is only needed for a slender region's roll.
+    prior = None
+    if _long_axis(V_X) is not None:
+        prior = _table_prior(model, source_to_target, target_vertices, seed)
     fit = robust_rigid_transform(V_X, V_Y, prior_rotation=prior, seed=seed)
     T = fit.T
     params = None
