@@ -15,7 +15,11 @@ than 15° relative to the tool, or either pad has been out of contact with the o
 about the grasp is judged by the rotation limit, not by its lever arm.)
 
 The shake is vertical (world z), tool pointing down with the grasp's yaw, about
-``ProtocolParams.shake_centre``: it swings the load on the grasp between 0 and 2 g. Its peak
+``ProtocolParams.shake_centre``: it swings the load on the grasp between 0 and 2 g. The centre
+is raised until the held object stays ``shake_table_clearance`` above the table at the bottom
+of the stroke, as far as the arm reaches (with the tool down the wrist's 120° limit caps the
+top at about 0.72 m): at the fixed centre a teddy held by its arm struck the table at every
+bottom. A test that fails after the object touched the table says so. Its peak
 TCP speed (A ω ≈ 1.6 m/s) is above what the real iiwa reaches, so the shake is the one motion
 that is not held to the data-sheet axis speeds. The "90-90" configuration is not defined in the
 paper; we use joint 4 at −90° with the rest at 0 (:data:`Q_9090`), so joint 7 turns the object
@@ -40,7 +44,7 @@ import numpy as np
 
 from fmgrasp_env.errors import FMGraspError, UnreachableGraspError
 from fmgrasp_env.robot import Robot, quintic
-from fmgrasp_env.scene import Scene
+from fmgrasp_env.scene import TABLE_TOP_Z, Scene
 
 __all__ = [
     "Q_9090",
@@ -90,6 +94,12 @@ class ProtocolParams:
         rotation_range: joint-7 start and end angles, rad.
         shake_amplitude: m. shake_peak_acceleration: m/s². shake_cycles: full periods.
         shake_centre: TCP position (world) about which the vertical shake oscillates, m.
+        carry_speed: peak TCP speed of the straight rise from the lifted grasp toward the
+            90-90 height before the rotation test, m/s.
+        shake_table_clearance: the shake is raised (as far as the arm reaches) until the held
+            object stays this far above the table at the bottom of the stroke, m. At the
+            0.45 m centre a teddy held by the arm struck the table at every bottom and lost
+            the grip there, which is a collision, not a slip.
         hold_time: pause after each test before it is judged, s.
         hover_clearance: the approach first goes to the pre-grasp raised to this height above
             the top of the object (when the pre-grasp is lower), then straight down to it, m.
@@ -108,6 +118,8 @@ class ProtocolParams:
     shake_peak_acceleration: float = 10.0
     shake_cycles: int = 3
     shake_centre: tuple[float, float, float] = (0.45, 0.0, 0.45)
+    shake_table_clearance: float = 0.03
+    carry_speed: float = 0.25
     hold_time: float = 0.3
     hover_clearance: float = 0.10
     slip: SlipCriterion = field(default_factory=SlipCriterion)
@@ -199,6 +211,17 @@ def pad_contact_counts(scene: Scene) -> np.ndarray:
     return out
 
 
+def _touches_table(scene: Scene) -> bool:
+    """True if the object is in contact with the table in the current state."""
+    d = scene.data
+    if d.ncon == 0 or scene.object_body < 0:
+        return False
+    g = d.contact.geom[: d.ncon]
+    obj = scene.is_object_geom[g]
+    table = g == scene.table_geom
+    return bool(np.any((obj[:, 0] & table[:, 1]) | (obj[:, 1] & table[:, 0])))
+
+
 def part_test(
     contacts_object: np.ndarray, vertices: np.ndarray, region_vertices: np.ndarray
 ) -> bool:
@@ -227,6 +250,8 @@ class SlipMonitor:
         self._since_contacts = 0.0
         self._last_t = 0.0
         self.reason = ""
+        #: Control ticks on which the held object touched the table (a strike, not a slip).
+        self.table_ticks = 0
 
     def _grasp_point_offset(self) -> np.ndarray:
         """Where the grasped material point is now, relative to the TCP, tool frame, m."""
@@ -256,6 +281,7 @@ class SlipMonitor:
         self.max_translation = max(self.max_translation, tr)
         self.max_rotation = max(self.max_rotation, rot)
         self._since_contacts += dt
+        self.table_ticks += int(_touches_table(self.scene))
         if self._since_contacts >= 0.5 * c.contact_loss_time or self._lost.any():
             counts = pad_contact_counts(self.scene)
             self._lost = np.where(counts > 0, 0.0, self._lost + self._since_contacts)
@@ -269,21 +295,68 @@ class SlipMonitor:
         return not self.reason
 
 
-def _object_top(scene: Scene) -> float:
-    """Highest z of the object's collision geometry in the current state, world, m."""
+def _object_points(scene: Scene) -> np.ndarray:
+    """``(k, 3)`` points spanning the object's collision geometry in the current state, world, m.
+
+    Hull vertices of mesh geoms; the eight bounding-box corners of the others (exact for a box).
+    """
     m, d = scene.model, scene.data
-    top = -np.inf
+    out = []
+    signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T
     for g in scene.object_geoms:
+        R, p = d.geom_xmat[g].reshape(3, 3), d.geom_xpos[g]
         if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
             mid = m.geom_dataid[g]
             a, n = m.mesh_vertadr[mid], m.mesh_vertnum[mid]
-            z = m.mesh_vert[a : a + n] @ d.geom_xmat[g].reshape(3, 3)[2] + d.geom_xpos[g, 2]
-            top = max(top, float(z.max()))
-        else:  # the geom's bounding box, exact for a box
-            centre, half = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
-            R_z = d.geom_xmat[g].reshape(3, 3)[2]
-            top = max(top, float(d.geom_xpos[g, 2] + R_z @ centre + np.abs(R_z) @ half))
-    return top  # -inf without an object: no hover
+            local = m.mesh_vert[a : a + n]
+        else:
+            local = m.geom_aabb[g, :3] + signs * m.geom_aabb[g, 3:]
+        out.append(local @ R.T + p)
+    return np.concatenate(out) if out else np.zeros((0, 3))
+
+
+def _object_top(scene: Scene) -> float:
+    """Highest z of the object's collision geometry in the current state, world, m."""
+    pts = _object_points(scene)
+    return float(pts[:, 2].max()) if len(pts) else -np.inf  # -inf without an object: no hover
+
+
+def _shake_top(scene: Scene, robot: Robot, T_top: np.ndarray, p: ProtocolParams) -> np.ndarray:
+    """``T_top`` raised until the held object clears the table at the bottom of the stroke.
+
+    The object is taken where it is now in the tool frame and put under the tool at ``T_top``;
+    the raise stops at the highest reachable top (found by bisection) when the clearance is
+    out of reach, so a long hanging object may still brush the table.
+    """
+    d = scene.data
+    pts = _object_points(scene)
+    if len(pts) == 0:
+        return T_top
+    R_wt, tcp = d.site_xmat[scene.tcp_site].reshape(3, 3), d.site_xpos[scene.tcp_site]
+    # Lowest object point relative to the TCP once the tool is at T_top's orientation.
+    below = float(((pts - tcp) @ R_wt @ T_top[:3, :3].T)[:, 2].min())
+    lowest_at_bottom = T_top[2, 3] - 2.0 * p.shake_amplitude + below
+    need = TABLE_TOP_Z + p.shake_table_clearance - lowest_at_bottom
+    if need <= 0.0:
+        return T_top
+    return _highest_reachable(robot, T_top, need)
+
+
+def _highest_reachable(robot: Robot, T: np.ndarray, dz: float) -> np.ndarray:
+    """``T`` raised along world z by ``dz``, or by as much of it as the IK reaches (bisection)."""
+
+    def raised(h: float) -> np.ndarray:
+        out = T.copy()
+        out[2, 3] += h
+        return out
+
+    if robot.ik(raised(dz)).converged:
+        return raised(dz)
+    lo, hi = 0.0, dz
+    for _ in range(6):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if robot.ik(raised(mid)).converged else (lo, mid)
+    return raised(lo)
 
 
 def _rotation_path(q_start: np.ndarray, a0: float, a1: float, speed: float, dt: float):
@@ -450,15 +523,18 @@ def run_trial(
 
     def run(stage: str, motion) -> str:
         mon.restart_clock()
+        mon.table_ticks = 0
         try:
             res = motion()
         except UnreachableGraspError as exc:
             return f"{stage}: {exc}"
+        # The lift starts on the table; after it, touching the table is a strike worth saying.
+        struck = " after striking the table" if stage != "lift" and mon.table_ticks else ""
         if not res.completed:
-            return f"{stage}: {mon.reason}"
+            return f"{stage}: {mon.reason}{struck}"
         mon.restart_clock()
         if not robot.hold(params.hold_time, tick(mon)).completed:
-            return f"{stage}: {mon.reason}"
+            return f"{stage}: {mon.reason}{struck}"
         return ""
 
     # 1. Lift.
@@ -474,6 +550,15 @@ def run_trial(
     q_rot[6] = a0
 
     def rotate():
+        # Carry the object straight up toward the 90-90 height first: the joint move from the
+        # lifted grasp swung a 0.56 m pipe held by its hand-wheel into the table.
+        T_now = robot.tcp_reference()
+        dz = float(robot.tcp_pose(q_rot)[2, 3] - T_now[2, 3])
+        if dz > 0.01:
+            r = robot.move_line(_highest_reachable(robot, T_now, dz), params.carry_speed,
+                                tick(mon))  # fmt: skip
+            if not r.completed:
+                return r
         r = robot.move_joints(q_rot, speed=0.5, on_tick=tick(mon))
         if not r.completed:
             return r
@@ -491,6 +576,7 @@ def run_trial(
         T_top[:3, :3] = _downward_with_yaw(T_grasp[:3, :3])
         T_top[:3, 3] = params.shake_centre
         T_top[2, 3] += params.shake_amplitude
+        T_top = _shake_top(scene, robot, T_top, params)
         q_top = robot.ik_or_raise(T_top)
         r = robot.move_joints(q_top, speed=0.5, on_tick=tick(mon))
         if not r.completed:

@@ -420,6 +420,12 @@ class Robot:
         path = self.cartesian_path(poses, max_error=0.002)
         return self.follow(path, dt, on_tick)
 
+    def tcp_pose(self, q: np.ndarray) -> np.ndarray:
+        """(4, 4) TCP pose at arm configuration ``q`` (forward kinematics on the IK model)."""
+        cfg = self._cfg
+        cfg.update(np.asarray(q, dtype=float))
+        return cfg.get_transform_frame_to_world("pg70_tcp", "site").as_matrix()
+
     def tcp_reference(self) -> np.ndarray:
         """(4, 4) TCP pose at the current servo references (forward kinematics on the IK model)."""
         sc = self.scene

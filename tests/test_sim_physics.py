@@ -100,3 +100,39 @@ def test_object_top_is_the_box_height():
     sc = scn.build_scene(scn.box_prop(size=(0.05, 0.05, 0.10)), seed=0)
     assert pr._object_top(sc) == pytest.approx(0.10, abs=1e-6)
     assert pr._object_top(scn.build_scene(None)) == -np.inf
+
+
+@pytest.mark.parametrize("height", [0.10, 0.20, 0.34])
+def test_shake_is_raised_until_a_hanging_object_clears_the_table(height):
+    import mujoco
+
+    from fmgrasp_env.robot import Robot
+
+    box = scn.box_prop(size=(0.04, 0.04, height), mass=0.2)
+    sc = scn.build_scene(box, seed=0)
+    robot = Robot(sc)
+    # The TCP 2 cm under the top of the box: the box hangs height - 0.02 below the tool.
+    T_grasp = box.top_grasp(sc.T_world_object0, 0.0)
+    T_grasp[2, 3] = height - 0.02
+    sc.data.qpos[sc.arm_qpos] = robot.ik_or_raise(T_grasp)
+    mujoco.mj_forward(sc.model, sc.data)
+    p = pr.ProtocolParams()
+    T_top = np.eye(4)
+    T_top[:3, :3] = pr._downward_with_yaw(T_grasp[:3, :3])
+    T_top[:3, 3] = np.add(p.shake_centre, [0.0, 0.0, p.shake_amplitude])  # bottom at 0.20 m
+    top = pr._shake_top(sc, robot, T_top, p)
+    np.testing.assert_array_equal(top[:3, :3], T_top[:3, :3])
+    lowest = top[2, 3] - 2 * p.shake_amplitude - (height - 0.02)
+
+    def up(dz):
+        T = top.copy()
+        T[2, 3] += dz
+        return T
+
+    if height == 0.10:  # clears the table by 12 cm already
+        assert top[2, 3] == T_top[2, 3]
+    elif height == 0.20:  # 2 cm above the table at the default bottom: raised by 1 cm
+        assert lowest == pytest.approx(p.shake_table_clearance, abs=1.5e-3)  # IK: 1 mm
+    else:  # would need 0.85 m, past the wrist's reach with the tool down: as high as it goes
+        assert top[2, 3] > T_top[2, 3] and robot.ik(top).converged
+        assert not robot.ik(up(0.01)).converged and lowest < 0.0
