@@ -104,6 +104,7 @@ class CorrespondencePolicy:
         info: dict[str, Any] = {
             "region_residual": res.region_residual,
             "inlier_fraction": res.inlier_fraction,
+            "region_symmetry": res.symmetry,
             "grasp_index": res.grasp_index,
             "grasps_tried": res.grasps_tried,
             "contact_error_before": res.contact_error_before,

@@ -5,6 +5,8 @@ point-to-point correspondence:
 
 1. the region's vertices V_X and their matches V_Y;
 2. a rigid transform T with R V_X + t ≈ V_Y, robust to wrong matches (:func:`robust_rigid_transform`);
+   when the region has rigid self-symmetries (:func:`region_symmetries`, a hand-wheel's 120°
+   turns) the turn its surroundings agree with;
 3. the first ranked grasp whose transfer g_Y = T g_i passes the IK check;
 4. local re-planning of g_Y (:func:`replan`): the cost of the paper's eq. (2),
    Σ_j μ1 ‖p_c^(j) − p_Y^(j)‖ + μ2 ε + Ψ;
@@ -33,6 +35,7 @@ __all__ = [
     "TransferResult",
     "finger_contacts",
     "kabsch",
+    "region_symmetries",
     "replan",
     "robust_rigid_transform",
     "transfer_grasp",
@@ -181,6 +184,132 @@ def _roll_from_prior(
     out[:3, :3] = align @ R0
     out[:3, 3] = w @ Q - out[:3, :3] @ cp
     return out
+
+
+def region_symmetries(
+    P: np.ndarray,
+    normals: np.ndarray,
+    *,
+    step: float = np.deg2rad(30.0),
+    min_angle: float = np.deg2rad(30.0),
+    min_normal_agreement: float = 0.95,
+    n_points: int = 300,
+    iterations: int = 12,
+    seed: int = 0,
+) -> list[np.ndarray]:
+    """Rigid self-maps of a surface patch: the turns that lay it onto itself, as ``(4, 4)``.
+
+    A region such as a three-spoked hand-wheel is laid onto itself by a turn of 120°; its own
+    matches cannot tell those turns apart. Rotations by multiples of ``step`` about each of its
+    principal axes through its centroid are each refined by point-to-point ICP of ``P`` onto
+    itself. A refined turn of at least ``min_angle`` is a symmetry when the moved points lie on
+    the patch (point-to-plane RMS under half the median vertex spacing) with their normals
+    (mean cosine at least ``min_normal_agreement``). On the pipe's wheel the 120° turns give
+    1.1 mm and 0.98, every other start 2.4 mm or more and 0.85 or less (spacing 2.5 mm).
+
+    Args:
+        P: ``(k, 3)`` points, m.
+        normals: ``(k, 3)`` their unit normals.
+        step: angle between the starting turns, rad.
+        min_angle: smallest turn that counts as a symmetry, rad.
+        min_normal_agreement: see above.
+        n_points: ICP runs on a random subset of this size.
+        iterations: ICP iterations per start.
+        seed: subset seed.
+    """
+    P = np.asarray(P, dtype=float)
+    N = np.asarray(normals, dtype=float)
+    if len(P) < 10:
+        return []
+    c = P.mean(axis=0)
+    P = P - c
+    tree = cKDTree(P)
+    spacing = float(np.median(tree.query(P, k=2)[0][:, 1]))
+    sub = np.random.default_rng(seed).choice(len(P), min(n_points, len(P)), replace=False)
+    Ps, Ns = P[sub], N[sub]
+    axes = np.linalg.eigh(np.cov(P.T))[1].T
+    found: list[np.ndarray] = []
+    for axis in axes:
+        K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+        for angle in np.arange(step, 2 * np.pi - 1e-9, step):
+            R = np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+            t = np.zeros(3)
+            for _ in range(iterations):
+                R, t = _kabsch_rt(Ps, P[tree.query(Ps @ R.T + t)[1]])
+            turned = np.arccos(np.clip(0.5 * (np.trace(R) - 1.0), -1.0, 1.0))
+            if turned < min_angle or any(np.linalg.norm(R - F[:3, :3]) < 0.2 for F in found):
+                continue
+            moved = Ps @ R.T + t
+            j = tree.query(moved)[1]
+            plane = np.einsum("ij,ij->i", moved - P[j], N[j])
+            agree = float(np.einsum("ij,ij->i", Ns @ R.T, N[j]).mean())
+            if np.sqrt((plane**2).mean()) > 0.5 * spacing or agree < min_normal_agreement:
+                continue
+            F = np.eye(4)
+            F[:3, :3] = R
+            F[:3, 3] = t + c - R @ c  # back to the original frame
+            found.append(F)
+    return found
+
+
+_SYMMETRY_CACHE: dict[tuple, list[np.ndarray]] = {}
+
+
+def _context_ring(source_vertices: np.ndarray, region_ids: np.ndarray, width: float) -> np.ndarray:
+    """Ids of the source vertices outside the region within ``width`` of it."""
+    outside = np.setdiff1d(np.arange(len(source_vertices)), region_ids)
+    if len(outside) == 0:
+        return outside
+    d = cKDTree(source_vertices[region_ids]).query(source_vertices[outside])[0]
+    return outside[d < width]
+
+
+def _disambiguate_symmetry(
+    T: np.ndarray,
+    source_vertices: np.ndarray,
+    region_ids: np.ndarray,
+    source_normals: np.ndarray,
+    target_vertices: np.ndarray,
+    source_to_target: np.ndarray,
+    *,
+    ring_width: float = 0.05,
+    margin: float = 0.5,
+    seed: int = 0,
+) -> tuple[np.ndarray, int]:
+    """Among ``T`` and ``T`` composed with the region's self-maps, the one the context agrees with.
+
+    The region's matches fit every symmetric turn of it equally well, but its surroundings
+    are not symmetric: the fit whose image of the ring of vertices around the region (within
+    ``ring_width``) lands closest to that ring's own matches (median distance) wins. Another
+    turn replaces ``T`` only if its ring distance is below ``margin`` times ``T``'s.
+
+    Returns:
+        The chosen transform and the index of the self-map used (-1: ``T`` kept).
+    """
+    ring = _context_ring(source_vertices, region_ids, ring_width)
+    if len(ring) < 10:
+        return T, -1
+    P, N = source_vertices[region_ids], source_normals[region_ids]
+    # The search depends on the source region only, which every trial of a grasp model shares.
+    key = (hash(P.tobytes()), hash(N.tobytes()), seed)
+    if key not in _SYMMETRY_CACHE:
+        if len(_SYMMETRY_CACHE) > 64:
+            _SYMMETRY_CACHE.clear()
+        _SYMMETRY_CACHE[key] = region_symmetries(P, N, seed=seed)
+    syms = _SYMMETRY_CACHE[key]
+    if not syms:
+        return T, -1
+    R_src, R_tgt = source_vertices[ring], target_vertices[source_to_target[ring]]
+
+    def score(M: np.ndarray) -> float:
+        return float(np.median(np.linalg.norm(_apply(M, R_src) - R_tgt, axis=1)))
+
+    base = score(T)
+    scores = [score(T @ S) for S in syms]
+    k = int(np.argmin(scores))
+    if scores[k] < margin * base:
+        return T @ syms[k], k
+    return T, -1
 
 
 # -- finger contacts by ray casting ----------------------------------------------------------------
@@ -436,6 +565,8 @@ class TransferResult(NamedTuple):
     """Mean pad-contact error of g'_Y, m."""
     reachable: bool
     """IK check of the final grasp."""
+    symmetry: int = -1
+    """Self-map of the region the context chose over the region's own fit (-1: none)."""
 
 
 def transfer_grasp(
@@ -481,6 +612,20 @@ def transfer_grasp(
         prior = _table_prior(model, source_to_target, target_vertices, seed)
     fit = robust_rigid_transform(V_X, V_Y, prior_rotation=prior, seed=seed)
     T = fit.T
+    symmetry = -1
+    if prior is None:
+        # A region its own matches cannot orient (a turned hand-wheel fits as well as the
+        # right one) takes the turn its surroundings agree with; its matches, and so the
+        # contacts the re-planning aims at, are then read off the chosen fit.
+        normals = model.mesh.vertex_normals @ model.T_world_object[:3, :3].T
+        T, symmetry = _disambiguate_symmetry(
+            T, src_world, model.region_vertex_ids, normals, target_vertices, source_to_target,
+            seed=seed,
+        )  # fmt: skip
+        if symmetry >= 0:
+            source_to_target = np.array(source_to_target, copy=True)
+            moved = _apply(T, V_X)
+            source_to_target[model.region_vertex_ids] = cKDTree(target_vertices).query(moved)[1]
     params = None
     if replan_params is not None:
         params = ReplanParams(**{**replan_params.__dict__, "seed": seed})
@@ -515,8 +660,9 @@ def transfer_grasp(
         c, _ = finger_contacts(target_vertices, target_faces, g_Y, opening)
         err = float(np.linalg.norm(c - p_Y, axis=1).mean())
         return TransferResult(
-            g_Y, opening, T, fit.rms, float(fit.inliers.mean()), chosen, tried, p_Y, err, err, True
-        )
+            g_Y, opening, T, fit.rms, float(fit.inliers.mean()), chosen, tried, p_Y, err, err,
+            True, symmetry,
+        )  # fmt: skip
     if rp is None:
         rp = _replan_transferred(model, chosen, T, target_vertices, target_faces,
                                  source_to_target, reachable, params)  # fmt: skip
@@ -533,6 +679,7 @@ def transfer_grasp(
         rp.contact_error_before,
         rp.contact_error_after if rp.reachable else rp.contact_error_before,
         True,
+        symmetry,
     )
 
 

@@ -10,8 +10,10 @@ from scipy.spatial.transform import Rotation
 from fmgrasp_env.errors import EmptyRegionError
 from fmgrasp_env.transfer import (
     ReplanParams,
+    _disambiguate_symmetry,
     finger_contacts,
     kabsch,
+    region_symmetries,
     replan,
     robust_rigid_transform,
 )
@@ -99,6 +101,52 @@ def test_prior_leaves_a_thick_region_alone():
     a = robust_rigid_transform(P, Q, seed=0)
     b = robust_rigid_transform(P, Q, prior_rotation=np.eye(3), seed=0)
     np.testing.assert_allclose(a.T, b.T)
+
+
+@pytest.fixture(scope="module")
+def pipe():
+    """The dataset's pipe C0: vertices, normals and the ids of its hand-wheel (3 spokes)."""
+    from fmgrasp_env.dataset import load_object
+
+    obj = load_object("pipe", 0)
+    wheel = np.flatnonzero(obj.labels == obj.part_names.index("wheel"))
+    return obj.mesh.vertices, obj.mesh.vertex_normals, wheel
+
+
+def test_region_symmetries_finds_the_turns_of_the_hand_wheel(pipe):
+    V, N, ids = pipe
+    syms = region_symmetries(V[ids], N[ids])
+    rv = [Rotation.from_matrix(S[:3, :3]).as_rotvec() for S in syms]
+    about_z = [np.rad2deg(np.linalg.norm(r)) for r in rv if abs(r[2]) > 0.99 * np.linalg.norm(r)]
+    # Two turns of 120° about the wheel's axis, nothing else about it.
+    assert len(about_z) == 2 and np.allclose(about_z, 120.0, atol=4.0), about_z
+    # The rest of the pipe breaks the symmetry: the whole object has none, nor has the valve.
+    assert region_symmetries(V, N) == []
+
+
+def test_context_turns_a_wheel_whose_matches_are_turned(pipe):
+    from scipy.spatial import cKDTree
+
+    V, N, ids = pipe
+    T_true = _random_T(np.random.default_rng(3))
+    Y = V @ T_true[:3, :3].T + T_true[:3, 3]
+    # The wheel's matches turned by 120° about its axis (what FM returned on 9 of 12
+    # reconstructed pipes), the rest of the object matched right.
+    c = V[ids].mean(axis=0)
+    turn = Rotation.from_rotvec([0, 0, 2 * np.pi / 3]).as_matrix()
+    s2t = np.arange(len(V))
+    s2t[ids] = cKDTree(V).query((V[ids] - c) @ turn.T + c)[1]
+    fit = robust_rigid_transform(V[ids], Y[s2t[ids]])
+    T, k = _disambiguate_symmetry(fit.T, V, ids, N, Y, s2t)
+
+    def err(M):
+        return np.linalg.norm(V[ids] @ M[:3, :3].T + M[:3, 3] - Y[ids], axis=1).mean()
+
+    assert k >= 0 and err(fit.T) > 0.03 and err(T) < 0.003, (k, err(fit.T), err(T))
+    # Right matches are left alone.
+    fit = robust_rigid_transform(V[ids], Y[ids])
+    T, k = _disambiguate_symmetry(fit.T, V, ids, N, Y, np.arange(len(V)))
+    assert k == -1 and np.allclose(T, fit.T)
 
 
 def test_robust_fit_rejects_too_few_points():
