@@ -626,6 +626,9 @@ def transfer_grasp(
             source_to_target = np.array(source_to_target, copy=True)
             moved = _apply(T, V_X)
             source_to_target[model.region_vertex_ids] = cKDTree(target_vertices).query(moved)[1]
+    # 10 inlier thresholds = 1.5 RMS radii of the region: a contact matched further than that
+    # from the fit's image of it is off the region.
+    cutoff = 10.0 * fit.threshold
     params = None
     if replan_params is not None:
         params = ReplanParams(**{**replan_params.__dict__, "seed": seed})
@@ -643,7 +646,7 @@ def transfer_grasp(
         # table), and the re-planning pulls a grasp back onto its matched contacts.
         for i in range(min(n_rescue, n)):
             rescued = _replan_transferred(model, i, T, target_vertices, target_faces,
-                                          source_to_target, reachable, params)  # fmt: skip
+                                          source_to_target, reachable, params, cutoff)  # fmt: skip
             if rescued.reachable:
                 chosen, rp = i, rescued
                 break
@@ -655,7 +658,7 @@ def transfer_grasp(
         )
     g_Y = T @ grasps.T_world_tool[chosen]
     opening = float(grasps.opening[chosen])
-    p_Y = _matched_contacts(model, chosen, target_vertices, source_to_target)
+    p_Y = _matched_contacts(model, chosen, target_vertices, source_to_target, T, cutoff)
     if params is None:
         c, _ = finger_contacts(target_vertices, target_faces, g_Y, opening)
         err = float(np.linalg.norm(c - p_Y, axis=1).mean())
@@ -665,7 +668,7 @@ def transfer_grasp(
         )  # fmt: skip
     if rp is None:
         rp = _replan_transferred(model, chosen, T, target_vertices, target_faces,
-                                 source_to_target, reachable, params)  # fmt: skip
+                                 source_to_target, reachable, params, cutoff)  # fmt: skip
     final = rp.T_world_tool if rp.reachable else g_Y
     return TransferResult(
         final,
@@ -702,11 +705,29 @@ def _table_prior(
 
 
 def _matched_contacts(
-    model, index: int, target_vertices: np.ndarray, source_to_target: np.ndarray
+    model,
+    index: int,
+    target_vertices: np.ndarray,
+    source_to_target: np.ndarray,
+    T_region: np.ndarray,
+    cutoff: float,
 ) -> np.ndarray:
-    """p_Y: the source contacts' nearest source vertices, mapped to the target (2, 3)."""
-    nearest = cKDTree(model.vertices_world).query(model.grasps.contacts_world[index])[1]
-    return target_vertices[source_to_target[nearest]]
+    """p_Y: the source contacts' nearest source vertices, mapped to the target (2, 3).
+
+    A match further than ``cutoff`` from where the region's fit puts the contact is off the
+    region (on a reconstructed cable the plug's contacts were matched 0.58 m down the cord, and
+    the re-planning dragged the grasp after them): the target vertex nearest the fit's image of
+    the contact stands in for it.
+    """
+    p_c = model.grasps.contacts_world[index]
+    nearest = cKDTree(model.vertices_world).query(p_c)[1]
+    p_Y = target_vertices[source_to_target[nearest]]
+    p_fit = _apply(T_region, p_c)
+    off = np.linalg.norm(p_Y - p_fit, axis=1) > cutoff
+    if off.any():
+        p_Y = p_Y.copy()
+        p_Y[off] = target_vertices[cKDTree(target_vertices).query(p_fit[off])[1]]
+    return p_Y
 
 
 def _replan_transferred(
@@ -718,10 +739,11 @@ def _replan_transferred(
     source_to_target: np.ndarray,
     reachable: Reachable,
     params: ReplanParams,
+    cutoff: float,
 ) -> ReplanResult:
     return replan(
         T_region @ model.grasps.T_world_tool[index],
-        _matched_contacts(model, index, target_vertices, source_to_target),
+        _matched_contacts(model, index, target_vertices, source_to_target, T_region, cutoff),
         target_vertices,
         target_faces,
         float(model.grasps.opening[index]),
