@@ -356,8 +356,10 @@ class Robot:
 
         ``max_error`` (m) accepts waypoints that stop within that distance of their pose (still
         within limits and collision free) — for test excitations such as the shake, where a few
-        millimetres off the ideal sinusoid do not matter. With ``exact_end`` the last pose must
-        still converge to the IK tolerances (other seeds are tried for it).
+        millimetres off the ideal sinusoid do not matter. With ``exact_end`` the last pose is
+        retried from other seeds when the warm start does not converge; only if none does is it,
+        too, held to ``max_error`` (a pliers approach stalled 1.3 mm from its grasp, 0.3 mm
+        past the tolerance, and failed a grasp the IK check had passed).
 
         Returns:
             ``(k, 7)`` joint path.
@@ -377,7 +379,6 @@ class Robot:
                 res = self.ik(T, q, seeds=3)
             close_enough = (
                 max_error is not None
-                and not end
                 and res.position_error < max_error
                 and res.orientation_error < 10 * self.params.orientation_tolerance
                 and res.within_limits
