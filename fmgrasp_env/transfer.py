@@ -393,6 +393,13 @@ class ReplanParams:
     Attributes:
         mu1: weight of the finger-contact error.
         mu2: weight of the pose change ε.
+        mu3: weight of the pad-placement error (ours, not the paper's; 0 gives its eq. 2):
+            how far, across the pad, each ray-cast contact lands from where the source grasp
+            touched its pad. It does not trust the matches: on reconstructed cable C2 a region
+            fit 1 cm off left the plug under the corner of the pads (12 mm sideways, at the
+            fingertips) where the source grasp held it at the pad's centre, and the plug turned
+            out in the lift.
+        contact_grid: rays per pad side of the contact ray casts (:func:`finger_contacts`).
         psi: penalty Ψ added when the grasp is unreachable (IK fails).
         collision_penalty: added per target point inside the palm or finger boxes (/10).
         miss_penalty: contact error (in contact_scale units) of a pad that touches nothing.
@@ -409,6 +416,7 @@ class ReplanParams:
 
     mu1: float = 0.2
     mu2: float = 0.8
+    mu3: float = 0.2
     psi: float = 100.0
     collision_penalty: float = 1.0
     miss_penalty: float = 20.0
@@ -417,6 +425,7 @@ class ReplanParams:
     trust_rotation: float = 0.6
     iterations: int = 5
     samples: int = 48
+    contact_grid: int = 5
     seed: int = 0
 
 
@@ -465,6 +474,7 @@ def replan(
     opening: float,
     reachable: Reachable,
     *,
+    source_contacts_tool: np.ndarray | None = None,
     params: ReplanParams = ReplanParams(),
     gripper: GripperGeometry = PG70,
 ) -> ReplanResult:
@@ -472,10 +482,13 @@ def replan(
 
     Minimises Σ_j μ1 ‖p_c^(j)(g') − p_Y^(j)‖ + μ2 ε(g', g_Y) + Ψ(g') over poses g' = g_Y exp(ξ)
     with a seeded cross-entropy search in the tool frame; p_c are ray-cast pad contacts on Y.
+    With ``source_contacts_tool`` it adds μ3 Σ_j ‖Π (p_c^(j)(g') − g' q^(j))‖, q the source
+    contacts in the source tool frame and Π the projection onto the pad plane (tool x, z).
 
     Args:
         T_world_tool: ``(4, 4)`` transferred grasp g_Y.
         target_contacts: ``(2, 3)`` p_Y: matches of the source finger contacts on Y (−y, +y).
+        source_contacts_tool: ``(2, 3)`` the source grasp's contacts in its own tool frame.
         vertices: ``(n, 3)`` target surface Y, world frame.
         faces: ``(m, 3)``.
         opening: jaw opening before closing, m.
@@ -487,21 +500,28 @@ def replan(
     evaluations = 0
     ik_cache: dict[bytes, bool] = {}
 
-    def contact_error(T: np.ndarray) -> tuple[float, float]:
-        c, _ = finger_contacts(vertices, faces, T, opening, gripper=gripper)
+    q_pad = None if source_contacts_tool is None else np.asarray(source_contacts_tool)[:, [0, 2]]
+
+    def contact_error(T: np.ndarray) -> tuple[float, float, float]:
+        """Contact term (units), mean contact error (m), pad-placement term (units)."""
+        c, _ = finger_contacts(vertices, faces, T, opening, gripper=gripper, grid=p.contact_grid)
         d = np.linalg.norm(c - target_contacts, axis=1)
         missed = ~np.isfinite(d)
         d_units = np.where(missed, p.miss_penalty, d / p.contact_scale)
         mean_m = float(np.mean(d)) if not missed.any() else float("nan")
-        return float(d_units.sum()), mean_m
+        pad = 0.0
+        if q_pad is not None and not missed.any():
+            c_tool = (c - T[:3, 3]) @ T[:3, :3]
+            pad = float(np.linalg.norm(c_tool[:, [0, 2]] - q_pad, axis=1).sum() / p.contact_scale)
+        return float(d_units.sum()), mean_m, pad
 
     def cost(xi: np.ndarray, check_ik: bool) -> tuple[float, np.ndarray]:
         nonlocal evaluations
         evaluations += 1
         T = T_world_tool @ _se3_exp(xi)
-        c_units, _ = contact_error(T)
+        c_units, _, pad_units = contact_error(T)
         eps = float(((xi / scale) ** 2).sum())
-        f = p.mu1 * c_units + p.mu2 * eps
+        f = p.mu1 * c_units + p.mu2 * eps + p.mu3 * pad_units
         f += p.collision_penalty * _points_in_gripper(vertices, T, opening, gripper) / 10.0
         if check_ik:
             key = np.round(xi, 6).tobytes()
@@ -527,8 +547,8 @@ def replan(
     f_final, i_final = scored[0]
     xi_final = candidates[i_final]
     T_final = T_world_tool @ _se3_exp(xi_final)
-    _, before = contact_error(T_world_tool)
-    _, after = contact_error(T_final)
+    before = contact_error(T_world_tool)[1]
+    after = contact_error(T_final)[1]
     return ReplanResult(
         T_world_tool=T_final,
         cost=float(f_final),
@@ -741,12 +761,14 @@ def _replan_transferred(
     params: ReplanParams,
     cutoff: float,
 ) -> ReplanResult:
+    T_src = model.grasps.T_world_tool[index]
     return replan(
-        T_region @ model.grasps.T_world_tool[index],
+        T_region @ T_src,
         _matched_contacts(model, index, target_vertices, source_to_target, T_region, cutoff),
         target_vertices,
         target_faces,
         float(model.grasps.opening[index]),
         reachable,
+        source_contacts_tool=(model.grasps.contacts_world[index] - T_src[:3, 3]) @ T_src[:3, :3],
         params=params,
     )

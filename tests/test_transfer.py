@@ -182,15 +182,39 @@ def test_pad_ray_casts_hit_the_box_faces():
 def test_replanning_lowers_contact_error_of_a_perturbed_grasp():
     v, f = _box()
     good = _top_grasp()
-    target, _ = finger_contacts(v, f, good, opening=0.068)
+    grid = ReplanParams().contact_grid
+    target, _ = finger_contacts(v, f, good, opening=0.068, grid=grid)
     perturbed = _top_grasp(y_offset=0.015, yaw=np.deg2rad(12))
-    before, _ = finger_contacts(v, f, perturbed, opening=0.068)
+    before, _ = finger_contacts(v, f, perturbed, opening=0.068, grid=grid)
     err_before = np.linalg.norm(before - target, axis=1).mean()
     r = replan(perturbed, target, v, f, 0.068, lambda T: True, params=ReplanParams(seed=3))
     assert r.reachable
     assert r.contact_error_before == pytest.approx(err_before)
     assert r.contact_error_after < 0.5 * r.contact_error_before
     assert r.contact_error_after < 0.006
+
+
+def test_pad_placement_term_centres_a_thin_bar_the_matches_leave_at_the_pad_edge():
+    # A 10 mm bar under the edge of the 30 mm pads; the matches say "right here" (as a map that
+    # slid with the fit would), the source grasp held its contact at the pad's centre.
+    bar = trimesh.creation.box(extents=(0.02, 0.01, 0.10))
+    bar.apply_translation([0.6, 0.0, 0.05])
+    v, f = np.asarray(bar.vertices), np.asarray(bar.faces)
+    grid = ReplanParams().contact_grid
+    edge = _top_grasp(y_offset=0.01)
+    here, _ = finger_contacts(v, f, edge, opening=0.068, grid=grid)
+    assert np.allclose(((here - edge[:3, 3]) @ edge[:3, :3])[:, 0], -0.009)
+    centre = np.zeros((2, 3))
+
+    def across(r):
+        c, _ = finger_contacts(v, f, r.T_world_tool, opening=0.068, grid=grid)
+        return np.abs(((c - r.T_world_tool[:3, 3]) @ r.T_world_tool[:3, :3])[:, 0]).max()
+
+    kw = dict(source_contacts_tool=centre)
+    paper = replan(edge, here, v, f, 0.068, lambda T: True, params=ReplanParams(mu3=0.0), **kw)
+    ours = replan(edge, here, v, f, 0.068, lambda T: True, params=ReplanParams(), **kw)
+    assert across(paper) > 0.008  # eq. 2 alone trusts the matches and stays at the edge
+    assert across(ours) < 0.004
 
 
 def test_replanning_keeps_an_already_good_grasp_and_respects_psi():
