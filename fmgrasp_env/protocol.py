@@ -495,7 +495,7 @@ def run_trial(
     else:
         robot.move_joints(q_pre, speed=0.6, on_tick=tick())
     try:
-        robot.move_line(T_grasp, speed=params.approach_speed, on_tick=tick())
+        robot.move_line(T_grasp, speed=params.approach_speed, on_tick=tick(), q_end=q_grasp)
     except UnreachableGraspError as exc:
         return result(False, failure=f"approach: {exc}")
     # Say so when the gripper shoved the object on the way in (before closing, which centres it).

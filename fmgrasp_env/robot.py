@@ -351,6 +351,7 @@ class Robot:
     def cartesian_path(
         self, poses: np.ndarray, q0: np.ndarray | None = None, check_speed: float | None = None,
         dt: float = 0.0, max_error: float | None = None, exact_end: bool = True,
+        q_end: np.ndarray | None = None,
     ) -> np.ndarray:  # fmt: skip
         """IK along a sequence of TCP poses ``(k, 4, 4)``, each warm-started from the last.
 
@@ -359,7 +360,11 @@ class Robot:
         millimetres off the ideal sinusoid do not matter. With ``exact_end`` the last pose is
         retried from other seeds when the warm start does not converge; only if none does is it,
         too, held to ``max_error`` (a pliers approach stalled 1.3 mm from its grasp, 0.3 mm
-        past the tolerance, and failed a grasp the IK check had passed).
+        past the tolerance, and failed a grasp the IK check had passed). ``q_end``, a known
+        solution of the last pose: when a waypoint fails (or the end does not converge) and no
+        joint is more than 0.3 rad from it, the rest of the path goes there in joint space (a
+        pliers approach stalled 2.2 mm off its line against the table's collision limit, 3 mrad
+        from the grasp's solution).
 
         Returns:
             ``(k, 7)`` joint path.
@@ -384,6 +389,14 @@ class Robot:
                 and res.within_limits
                 and res.collision_free
             )
+            if (end or not close_enough) and not res.converged and q_end is not None:
+                qe = np.asarray(q_end, dtype=float)
+                if np.max(np.abs(qe - q)) < 0.3:
+                    # Finish in joint space onto the known end solution: a few mrad away, the
+                    # TCP leaves the line by far less than max_error.
+                    frac = np.linspace(0.0, 1.0, len(poses) - i + 1)[1:, None]
+                    out.extend(q + frac * (qe - q))
+                    break
             if not (res.converged or close_enough):
                 raise UnreachableGraspError(
                     f"Cartesian path leaves the workspace at {np.round(T[:3, 3], 3)} "
@@ -408,17 +421,21 @@ class Robot:
         speed: float = 0.1,
         on_tick: TickCallback | None = None,
         waypoint_dt: float = 0.05,
+        q_end: np.ndarray | None = None,
     ) -> MotionResult:
         """Straight-line TCP move to ``T_target`` at peak ``speed`` m/s (orientation slerped).
 
         Intermediate waypoints may miss the line by up to 2 mm (near the table the collision
         limit slows IK convergence); the end pose is reached within the IK tolerances.
+        ``q_end``, a known solution of ``T_target``, ends the path when the warm-started IK
+        stalls short of it and the joints need not jump to get there (see
+        :meth:`cartesian_path`).
 
         Raises:
             UnreachableGraspError: if some pose on the line has no IK solution.
         """
         poses, dt = line_poses(self.tcp_reference(), T_target, speed, waypoint_dt)
-        path = self.cartesian_path(poses, max_error=0.002)
+        path = self.cartesian_path(poses, max_error=0.002, q_end=q_end)
         return self.follow(path, dt, on_tick)
 
     def tcp_pose(self, q: np.ndarray) -> np.ndarray:
