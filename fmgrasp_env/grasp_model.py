@@ -184,6 +184,7 @@ def build_grasp_model(
     region_name: str = "",
     weight_by_com: bool = False,
     region_margin: float | None = None,
+    patch_check: bool = True,
 ) -> GraspModel:
     """Plan LoCoMo grasps on the whole source mesh and keep those inside the region.
 
@@ -209,6 +210,8 @@ def build_grasp_model(
             :data:`REGION_MARGIN`); the whole region is used when the margin leaves no grasp.
             Without it the best-ranked grasps of the pipe's hand-wheel cluster took the valve
             body at the cluster's edge, and the pads settled on the valve below it.
+        patch_check: drop grasps whose pad patches (ray-cast, hits within
+            :data:`PATCH_DEPTH` of the first touch) reach past the region, unless all do.
 
     Raises:
         EmptyRegionError: the region is empty or no collision-free grasp fits in it.
@@ -238,6 +241,13 @@ def build_grasp_model(
         grasps = filter_grasps_in_region(grasps, ids)
         if len(grasps):
             break
+    # The pads lean on everything within a few millimetres of their first touch: a grasp
+    # whose patch reaches past the region is dropped (kept only if every grasp does). The
+    # pipe's hub grasps also touched the valve's bonnet 1 mm further in, and their pads
+    # settled on the valve.
+    inside = _patches_in_region(V, mesh.faces, grasps, ids, gripper) if patch_check else None
+    if inside is not None and inside.any() and not inside.all():
+        grasps = grasps.take(np.flatnonzero(inside))
     if len(grasps) == 0:
         raise EmptyRegionError(
             f"no collision-free grasp of the gripper (max opening {gripper.max_opening:.3f} m) "
@@ -251,6 +261,32 @@ def build_grasp_model(
         region_name=region_name,
         table_height=float(table_height),
     )
+
+
+#: The pad patch of the region check: hits within this of the first touch count, m.
+PATCH_DEPTH = 0.003
+
+
+def _patches_in_region(
+    vertices: np.ndarray, faces: np.ndarray, grasps, region_ids: np.ndarray, gripper
+) -> np.ndarray:
+    """``(g,)`` True where both pads' contact patches (5 × 5 rays, hits within
+    :data:`PATCH_DEPTH` of the first touch) lie on region vertices."""
+    from scipy.spatial import cKDTree
+
+    from fmgrasp_env.transfer import pad_patches
+
+    tree = cKDTree(vertices)
+    in_region = np.zeros(len(vertices), dtype=bool)
+    in_region[region_ids] = True
+    ok = np.zeros(len(grasps), dtype=bool)
+    for i in range(len(grasps)):
+        patches, _ = pad_patches(
+            vertices, faces, grasps.T_world_tool[i], float(grasps.opening[i]),
+            gripper=gripper, grid=5, within=PATCH_DEPTH,
+        )  # fmt: skip
+        ok[i] = all(len(q) and in_region[tree.query(q)[1]].all() for q in patches)
+    return ok
 
 
 def _interior(vertices: np.ndarray, region_ids: np.ndarray, margin: float) -> np.ndarray:

@@ -34,6 +34,7 @@ __all__ = [
     "RigidFit",
     "TransferResult",
     "finger_contacts",
+    "pad_patches",
     "kabsch",
     "region_symmetries",
     "replan",
@@ -332,6 +333,55 @@ def _ray_hits(
     return np.where(hit, t, np.inf).min(axis=1)
 
 
+def pad_patches(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    T_world_tool: np.ndarray,
+    opening: float,
+    *,
+    gripper: GripperGeometry = PG70,
+    grid: int = 3,
+    within: float = 1e-3,
+) -> tuple[list[np.ndarray], np.ndarray]:
+    """The patch each pad touches when closing from ``opening``: its ray hits near the first.
+
+    Rays start on a ``grid × grid`` lattice over each pad and travel along the closing axis
+    toward the other finger; a pad's patch is the hits within ``within`` of its earliest one.
+
+    Returns:
+        ``patches``, two ``(k, 3)`` arrays of world points (−y finger, +y finger; empty when
+        the pad hits nothing), and ``travel (2,)``, each finger's closing distance before it
+        touches, m (inf: no hit).
+    """
+    R, p = T_world_tool[:3, :3], T_world_tool[:3, 3]
+    half_w = 0.4 * gripper.finger_size[0]
+    half_l = 0.4 * gripper.pad_length
+    gx, gz = np.meshgrid(np.linspace(-half_w, half_w, grid), np.linspace(-half_l, half_l, grid))
+    lattice = np.stack([gx.ravel(), np.zeros(gx.size), gz.ravel()], axis=1)
+    # Only triangles near the jaws matter: a hit lies within hypot(travel, half_w, half_l) of
+    # the TCP, and a triangle's centre within its circumradius of any of its points (2 cm
+    # allowed for that).
+    reach = float(np.linalg.norm([0.5 * opening + 0.005, half_w, half_l])) + 0.02
+    centres = vertices[faces].mean(axis=1)
+    near = np.linalg.norm(centres - p, axis=1) < reach
+    tri = vertices[faces[near]]
+    patches = [np.zeros((0, 3)), np.zeros((0, 3))]
+    travel = np.full(2, np.inf)
+    if len(tri) == 0:
+        return patches, travel
+    for j, sign in enumerate((-1.0, 1.0)):
+        start_tool = lattice + np.array([0.0, sign * 0.5 * opening, 0.0])
+        origins = start_tool @ R.T + p
+        direction = -sign * R[:, 1]
+        t = _ray_hits(origins, direction, tri, max_t=0.5 * opening + 0.005)
+        t_min = float(t.min())
+        if np.isfinite(t_min):
+            first = t <= t_min + within
+            travel[j] = t_min
+            patches[j] = origins[first] + t[first, None] * direction
+    return patches, travel
+
+
 def finger_contacts(
     vertices: np.ndarray,
     faces: np.ndarray,
@@ -343,40 +393,20 @@ def finger_contacts(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Where the two pads would first touch the surface when closing from ``opening``.
 
-    Rays start on a ``grid × grid`` lattice over each pad and travel along the closing axis
-    toward the other finger; the finger's contact is the centroid of the hits within 1 mm of its
-    earliest one (the patch a flat pad touches first).
+    The centroid of each pad's patch (:func:`pad_patches`, hits within 1 mm of the first
+    touch): a flat pad touches a patch, not a point.
 
     Returns:
         ``contacts (2, 3)`` (−y finger, +y finger; NaN where the pad hits nothing) and
         ``travel (2,)`` closing distance of each finger before touching, m (inf: no hit).
     """
-    R, p = T_world_tool[:3, :3], T_world_tool[:3, 3]
-    half_w = 0.4 * gripper.finger_size[0]
-    half_l = 0.4 * gripper.pad_length
-    gx, gz = np.meshgrid(np.linspace(-half_w, half_w, grid), np.linspace(-half_l, half_l, grid))
-    lattice = np.stack([gx.ravel(), np.zeros(gx.size), gz.ravel()], axis=1)
-    # Only triangles near the jaws matter: prefilter by distance to the TCP.
-    reach = 0.5 * opening + np.hypot(half_w, half_l) + 0.01
-    centres = vertices[faces].mean(axis=1)
-    near = np.linalg.norm(centres - p, axis=1) < reach + 0.05
-    tri = vertices[faces[near]]
+    patches, travel = pad_patches(
+        vertices, faces, T_world_tool, opening, gripper=gripper, grid=grid
+    )
     contacts = np.full((2, 3), np.nan)
-    travel = np.full(2, np.inf)
-    if len(tri) == 0:
-        return contacts, travel
-    for j, sign in enumerate((-1.0, 1.0)):
-        start_tool = lattice + np.array([0.0, sign * 0.5 * opening, 0.0])
-        origins = start_tool @ R.T + p
-        direction = -sign * R[:, 1]
-        t = _ray_hits(origins, direction, tri, max_t=0.5 * opening + 0.005)
-        t_min = float(t.min())
-        if np.isfinite(t_min):
-            # A flat pad touches a patch, not a point: average the rays that land within 1 mm
-            # of the first touch.
-            first = t <= t_min + 1e-3
-            travel[j] = t_min
-            contacts[j] = (origins[first] + t[first, None] * direction).mean(axis=0)
+    for j, patch in enumerate(patches):
+        if len(patch):
+            contacts[j] = patch.mean(axis=0)
     return contacts, travel
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -318,10 +319,25 @@ def test_contacts_keep_a_margin_from_the_region_edge_when_they_can():
         c = model.vertices_world[model.grasps.contact_ids].reshape(-1, 3)
         return np.min(np.linalg.norm(c[:, None] - outside[None], axis=2), axis=1)
 
-    plain = build_grasp_model(mesh, region, region_margin=0.0)
-    kept = build_grasp_model(mesh, region, region_margin=0.01)
+    plain = build_grasp_model(mesh, region, region_margin=0.0, patch_check=False)
+    kept = build_grasp_model(mesh, region, region_margin=0.01, patch_check=False)
     assert edge_distance(plain).min() < 0.01  # the edge of the region is a candidate...
     assert edge_distance(kept).min() >= 0.01 - 1e-9  # ...unless the margin rules it out
     # A margin wider than the region falls back to the whole region rather than failing.
-    wide = build_grasp_model(mesh, region, region_margin=1.0)
+    wide = build_grasp_model(mesh, region, region_margin=1.0, patch_check=False)
     assert len(wide) == len(plain)
+
+
+def test_grasps_whose_pad_patches_leave_the_region_are_dropped():
+    from fmgrasp_env.grasp_model import _patches_in_region
+
+    mesh = box_mesh()
+    region = np.flatnonzero(mesh.vertices[:, 1] > 0.0)
+    model = build_grasp_model(mesh, region)
+    V, grasps = model.vertices_world, model.grasps
+    assert _patches_in_region(V, mesh.faces, grasps, region, PG70).all()
+    # The same grasps centred on the region's edge (y = 0): a pad leans on the other half.
+    T = grasps.T_world_tool.copy()
+    T[:, 1, 3] = 0.0
+    moved = dataclasses.replace(grasps, T_world_tool=T)
+    assert not _patches_in_region(V, mesh.faces, moved, region, PG70).any()
