@@ -155,6 +155,13 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
+def _failed_row(row: dict[str, Any], failure: str) -> dict[str, str]:
+    """The CSV row of a trial that ended before the grasp ran: every test failed."""
+    row.update({t: False for t in TESTS})
+    row.update(failure=failure, ik_feasible=False, reached=False)
+    return {c: _fmt(row.get(c, "")) for c in COLUMNS}
+
+
 def run_group(
     specs: Sequence[TrialSpec],
     perception: str = "reconstruct",
@@ -188,9 +195,7 @@ def run_group(
         except PerceptionError as exc:
             # A capture the reconstruction cannot close (noisy depth) fails this trial, not
             # the whole run.
-            row.update({t: False for t in TESTS})
-            row.update(failure=f"perception: {exc}", ik_feasible=False, reached=False)
-            rows.append({c: _fmt(row.get(c, "")) for c in COLUMNS})
+            rows.append(_failed_row(row, f"perception: {exc}"))
             continue
         task = info["task"]
         timings = dict(env.timings)
@@ -201,10 +206,8 @@ def run_group(
         try:
             grasp = policy.plan(task, env.reachable)
         except FMGraspError as exc:
-            row.update({t: False for t in TESTS})
-            row.update(failure=f"transfer: {exc}", ik_feasible=False, reached=False)
             row["time_correspondence"] = time.perf_counter() - t0
-            rows.append({c: _fmt(row.get(c, "")) for c in COLUMNS})
+            rows.append(_failed_row(row, f"transfer: {exc}"))
             continue
         for k in (
             "grasps_tried",

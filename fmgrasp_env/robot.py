@@ -426,10 +426,10 @@ class Robot:
         """Straight-line TCP move to ``T_target`` at peak ``speed`` m/s (orientation slerped).
 
         Intermediate waypoints may miss the line by up to 2 mm (near the table the collision
-        limit slows IK convergence); the end pose is reached within the IK tolerances.
-        ``q_end``, a known solution of ``T_target``, ends the path when the warm-started IK
-        stalls short of it and the joints need not jump to get there (see
-        :meth:`cartesian_path`).
+        limit slows IK convergence); the end pose is reached within the IK tolerances when any
+        seed converges on it, else within those 2 mm. ``q_end``, a known solution of
+        ``T_target``, ends the path when the warm-started IK stalls short of it and the joints
+        need not jump to get there (see :meth:`cartesian_path`).
 
         Raises:
             UnreachableGraspError: if some pose on the line has no IK solution.
@@ -447,9 +447,7 @@ class Robot:
     def tcp_reference(self) -> np.ndarray:
         """(4, 4) TCP pose at the current servo references (forward kinematics on the IK model)."""
         sc = self.scene
-        cfg = self._cfg
-        cfg.update(sc.data.ctrl[sc.pos_actuators].copy())
-        return cfg.get_transform_frame_to_world("pg70_tcp", "site").as_matrix()
+        return self.tcp_pose(sc.data.ctrl[sc.pos_actuators].copy())
 
     # ------------------------------------------------------------- gripper
     def open_gripper(

@@ -228,12 +228,13 @@ def region_symmetries(
     spacing = float(np.median(tree.query(P, k=2)[0][:, 1]))
     sub = np.random.default_rng(seed).choice(len(P), min(n_points, len(P)), replace=False)
     Ps, Ns = P[sub], N[sub]
+    from scipy.spatial.transform import Rotation
+
     axes = np.linalg.eigh(np.cov(P.T))[1].T
     found: list[np.ndarray] = []
     for axis in axes:
-        K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
         for angle in np.arange(step, 2 * np.pi - 1e-9, step):
-            R = np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+            R = Rotation.from_rotvec(angle * axis).as_matrix()
             t = np.zeros(3)
             for _ in range(iterations):
                 R, t = _kabsch_rt(Ps, P[tree.query(Ps @ R.T + t)[1]])
@@ -253,7 +254,7 @@ def region_symmetries(
     return found
 
 
-_SYMMETRY_CACHE: dict[tuple, list[np.ndarray]] = {}
+_SYMMETRY_CACHE: dict[tuple, tuple[np.ndarray, list[np.ndarray]]] = {}
 
 
 def _context_ring(source_vertices: np.ndarray, region_ids: np.ndarray, width: float) -> np.ndarray:
@@ -287,17 +288,18 @@ def _disambiguate_symmetry(
     Returns:
         The chosen transform and the index of the self-map used (-1: ``T`` kept).
     """
-    ring = _context_ring(source_vertices, region_ids, ring_width)
-    if len(ring) < 10:
-        return T, -1
+    # The ring and the self-maps depend on the source only, which every trial of a grasp
+    # model shares: found once, then cached.
     P, N = source_vertices[region_ids], source_normals[region_ids]
-    # The search depends on the source region only, which every trial of a grasp model shares.
-    key = (hash(P.tobytes()), hash(N.tobytes()), seed)
+    key = (hash(source_vertices.tobytes()), hash(N.tobytes()), hash(region_ids.tobytes()),
+           ring_width, seed)  # fmt: skip
     if key not in _SYMMETRY_CACHE:
         if len(_SYMMETRY_CACHE) > 64:
             _SYMMETRY_CACHE.clear()
-        _SYMMETRY_CACHE[key] = region_symmetries(P, N, seed=seed)
-    syms = _SYMMETRY_CACHE[key]
+        ring = _context_ring(source_vertices, region_ids, ring_width)
+        syms = region_symmetries(P, N, seed=seed) if len(ring) >= 10 else []
+        _SYMMETRY_CACHE[key] = (ring, syms)
+    ring, syms = _SYMMETRY_CACHE[key]
     if not syms:
         return T, -1
     R_src, R_tgt = source_vertices[ring], target_vertices[source_to_target[ring]]
@@ -690,15 +692,17 @@ def transfer_grasp(
             chosen = i
             break
     rp: ReplanResult | None = None
+    p_Y: np.ndarray | None = None
     if chosen < 0 and params is not None:
         # Eq. 2's Ψ: a transferred grasp that fails IK is not lost yet. A noisy region fit
         # tilts every grasp alike (on reconstructed pliers handles all 11 went under the
         # table), and the re-planning pulls a grasp back onto its matched contacts.
         for i in range(min(n_rescue, n)):
-            rescued = _replan_transferred(model, i, T, target_vertices, target_faces,
-                                          source_to_target, reachable, params, cutoff)  # fmt: skip
+            p_i = _matched_contacts(model, i, target_vertices, source_to_target, T, cutoff)
+            rescued = _replan_transferred(model, i, T, p_i, target_vertices, target_faces,
+                                          reachable, params)  # fmt: skip
             if rescued.reachable:
-                chosen, rp = i, rescued
+                chosen, rp, p_Y = i, rescued, p_i
                 break
     if chosen < 0:
         raise UnreachableGraspError(
@@ -708,7 +712,8 @@ def transfer_grasp(
         )
     g_Y = T @ grasps.T_world_tool[chosen]
     opening = float(grasps.opening[chosen])
-    p_Y = _matched_contacts(model, chosen, target_vertices, source_to_target, T, cutoff)
+    if p_Y is None:
+        p_Y = _matched_contacts(model, chosen, target_vertices, source_to_target, T, cutoff)
     if params is None:
         c, _ = finger_contacts(target_vertices, target_faces, g_Y, opening)
         err = float(np.linalg.norm(c - p_Y, axis=1).mean())
@@ -717,8 +722,8 @@ def transfer_grasp(
             True, symmetry,
         )  # fmt: skip
     if rp is None:
-        rp = _replan_transferred(model, chosen, T, target_vertices, target_faces,
-                                 source_to_target, reachable, params, cutoff)  # fmt: skip
+        rp = _replan_transferred(model, chosen, T, p_Y, target_vertices, target_faces,
+                                 reachable, params)  # fmt: skip
     final = rp.T_world_tool if rp.reachable else g_Y
     return TransferResult(
         final,
@@ -784,17 +789,17 @@ def _replan_transferred(
     model,
     index: int,
     T_region: np.ndarray,
+    target_contacts: np.ndarray,
     target_vertices: np.ndarray,
     target_faces: np.ndarray,
-    source_to_target: np.ndarray,
     reachable: Reachable,
     params: ReplanParams,
-    cutoff: float,
 ) -> ReplanResult:
+    """:func:`replan` of source grasp ``index`` carried by ``T_region``, toward p_Y."""
     T_src = model.grasps.T_world_tool[index]
     return replan(
         T_region @ T_src,
-        _matched_contacts(model, index, target_vertices, source_to_target, T_region, cutoff),
+        target_contacts,
         target_vertices,
         target_faces,
         float(model.grasps.opening[index]),
