@@ -333,6 +333,11 @@ def remove_table_plane(
 
 def _plane_section_points(V: np.ndarray, F: np.ndarray, z: float, step: float) -> np.ndarray:
     """``(k, 2)`` xy samples, ``step`` apart, of the curves where a mesh crosses height ``z``."""
+    if np.any(np.abs(V[:, 2] - z) < 1e-9):
+        # A surface meshed from a cloud mirrored about the plane (``_footprint_points``) has
+        # vertices on it, where the strict sign test below finds no crossing: a 1 cm ring
+        # lying on the table gave no section at all. A micrometre off the plane, it does.
+        z = z + 1e-6
     side = V[F, 2] > z  # (m, 3)
     crossing = side.any(axis=1) & ~side.all(axis=1)
     tri = V[F[crossing]]
@@ -387,7 +392,13 @@ def _footprint_points(
         return np.zeros((0, 3))
     # The section curves are nearly closed; a small closing bridges their gaps without filling
     # the (wider) gaps between parts, e.g. the turns of a coiled cable.
-    return _fill_outline(section, table_z, cell, close_radius)
+    filled = _fill_outline(section, table_z, cell, close_radius)
+    # Where the closing does bridge parts, it encloses table the cameras saw from above: a
+    # coiled cable's centre. Poisson then domed a 5 cm membrane over it (cable C4, one
+    # placement), which the functional map took for the plug. Every true footprint cell has
+    # the object's top above it, so cells with no cloud point within two cells in xy go.
+    near = cKDTree(cloud[:, :2]).query(filled[:, :2], distance_upper_bound=2.0 * cell)[0]
+    return filled[np.isfinite(near)]
 
 
 def _fill_outline(xy: np.ndarray, table_z: float, cell: float, close_radius: float) -> np.ndarray:

@@ -250,6 +250,23 @@ def test_footprint_of_a_box_fills_its_bottom():
     assert len(bottom) * 0.002**2 == pytest.approx(0.06 * 0.04, rel=0.2)
 
 
+def test_footprint_of_a_ring_leaves_the_table_inside_it_bare():
+    from fmgrasp_env.perception import _footprint_points
+
+    # A 1 cm thick ring of 4 cm inner radius lying on the table (a coiled cable's last turn):
+    # its outline encloses the table inside it, which every camera sees; Poisson domed a
+    # membrane over it when that was counted as footprint.
+    ring = trimesh.creation.annulus(r_min=0.04, r_max=0.05, height=0.01, sections=96)
+    ring.apply_translation([0.5, 0.0, 0.005])
+    pts, face = trimesh.sample.sample_surface_even(ring, 12000, seed=0)
+    normals = np.asarray(ring.face_normals)[face]
+    seen = np.asarray(pts)[:, 2] > 0.003
+    bottom = _footprint_points(np.asarray(pts)[seen], normals[seen], 0.0, 0.002, 0.004)
+    r = np.linalg.norm(bottom[:, :2] - [0.5, 0.0], axis=1)
+    assert len(bottom) > 0.6 * np.pi * (0.05**2 - 0.04**2) / 0.002**2
+    assert (r > 0.036).all() and (r < 0.054).all()
+
+
 def _dataset_object(family):
     try:
         from fmgrasp_env import dataset
