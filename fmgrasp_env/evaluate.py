@@ -59,6 +59,7 @@ COLUMNS = (
     "region_residual",
     "inlier_fraction",
     "region_symmetry",
+    "region_refine_shift",
     "region_match_error",
     "contact_error_before",
     "contact_error_after",
@@ -214,6 +215,7 @@ def run_group(
             "region_residual",
             "inlier_fraction",
             "region_symmetry",
+            "region_refine_shift",
             "region_match_error",
             "contact_error_before",
             "contact_error_after",
@@ -320,6 +322,16 @@ def run_trials(
     ]
     groups = _group_specs(todo)
     new_file = not csv_path.is_file()
+    if not new_file:
+        with open(csv_path, newline="", encoding="utf-8") as fh:
+            header = next(csv.reader(fh), [])
+        if tuple(header) != COLUMNS:
+            # Written by another version: rewrite it in today's columns before appending.
+            old = read_trials(csv_path)
+            with open(csv_path, "w", newline="", encoding="utf-8") as fh:
+                writer = csv.DictWriter(fh, fieldnames=COLUMNS, extrasaction="ignore")
+                writer.writeheader()
+                writer.writerows({c: r.get(c) or "" for c in COLUMNS} for r in old)
     with open(csv_path, "a", newline="", encoding="utf-8") as fh:
         writer = csv.DictWriter(fh, fieldnames=COLUMNS)
         if new_file:

@@ -105,6 +105,7 @@ class CorrespondencePolicy:
             "region_residual": res.region_residual,
             "inlier_fraction": res.inlier_fraction,
             "region_symmetry": res.symmetry,
+            "region_refine_shift": res.refine_shift,
             "grasp_index": res.grasp_index,
             "grasps_tried": res.grasps_tried,
             "contact_error_before": res.contact_error_before,

@@ -24,6 +24,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.spatial import cKDTree
 
+from correspondence.mesh import Mesh
 from correspondence.symmetry import kabsch as _kabsch_rt
 from fmgrasp_env.errors import EmptyRegionError, UnreachableGraspError
 from fmgrasp_env.gripper import PG70, GripperGeometry
@@ -33,9 +34,11 @@ __all__ = [
     "ReplanResult",
     "RigidFit",
     "TransferResult",
+    "clear_opening",
     "finger_contacts",
     "kabsch",
     "pad_patches",
+    "refine_region_fit",
     "region_symmetries",
     "replan",
     "robust_rigid_transform",
@@ -315,6 +318,103 @@ def _disambiguate_symmetry(
     return T, -1
 
 
+def refine_region_fit(
+    T: np.ndarray,
+    P: np.ndarray,
+    normals_P: np.ndarray,
+    target_vertices: np.ndarray,
+    target_normals: np.ndarray,
+    matches: np.ndarray,
+    threshold: float,
+    *,
+    max_distance: float = 0.01,
+    min_normal_agreement: float = 0.5,
+    degenerate: float = 0.01,
+    iterations: int = 30,
+    fixed_axis: np.ndarray | None = None,
+) -> tuple[np.ndarray, int]:
+    """Point-to-plane ICP of the fitted region onto the target surface, kept off its slides.
+
+    The matches place a region to within their own error, about a centimetre on a cable's plug
+    (reconstructed C1-C3: 5-20 mm mean displacement from the true fit); the target surface
+    itself places it to a millimetre wherever its shape pins the pose. Along a direction it
+    does not pin (a straight handle slides along itself and ICP carried reconstructed pliers
+    handles 25-34 mm down them), the matches keep their say: each step solves the
+    point-to-plane system in the directions whose eigenvalue (rotations scaled by the region's
+    RMS radius) is at least ``degenerate`` times the largest, and the Tukey-weighted match
+    residual in the rest.
+
+    Args:
+        T: ``(4, 4)`` starting fit (source world -> target world).
+        P: ``(k, 3)`` region points; ``normals_P`` their unit normals.
+        target_vertices, target_normals: ``(n, 3)`` the target surface's vertices and normals.
+        matches: ``(k, 3)`` the region's matches on the target.
+        threshold: inlier distance of the matches under ``T`` (Tukey weights), m.
+        max_distance: pairs further apart than this are not used, m.
+        min_normal_agreement: nor pairs whose normals' cosine is below this.
+        degenerate: eigenvalue ratio below which a direction is left to the matches.
+        iterations: ICP iterations.
+        fixed_axis: ``(3,)`` source-frame axis about which ``T``'s rotation is kept: a slender
+            region's roll, which :func:`robust_rigid_transform` took from a prior (a nearly
+            round pliers handle's surface rolled it 20-33°, and every top grasp with it).
+
+    Returns:
+        The refined transform and the number of directions left to the matches at the last
+        step (-1 when too few pairs were found and ``T`` is returned unchanged).
+    """
+    from scipy.spatial.transform import Rotation
+
+    P = np.asarray(P, dtype=float)
+    tree = cKDTree(target_vertices)
+    rho = float(np.sqrt(((P - P.mean(axis=0)) ** 2).sum(axis=1).mean()))
+    D = np.diag([1.0 / max(rho, 1e-6)] * 3 + [1.0] * 3)  # rotations as displacements, m
+    r0 = np.linalg.norm(_apply(T, P) - matches, axis=1)
+    w = (1.0 - np.clip(r0 / threshold, 0.0, 1.0) ** 2) ** 2
+    w = w / w.sum() if w.sum() > 1e-9 else np.full(len(P), 1.0 / len(P))
+    n_degenerate = -1
+    for _ in range(iterations):
+        X = _apply(T, P)
+        d, j = tree.query(X)
+        ok = (d < max_distance) & (
+            np.einsum("ij,ij->i", normals_P @ T[:3, :3].T, target_normals[j]) > min_normal_agreement
+        )
+        if ok.sum() < 6:
+            break
+        c = X.mean(axis=0)
+        p, n = X[ok] - c, target_normals[j[ok]]
+        B = np.eye(6)
+        if fixed_axis is not None:
+            # Steps span the complement of the roll about the region's current long axis.
+            roll = np.r_[T[:3, :3] @ fixed_axis, np.zeros(3)]
+            B = np.linalg.svd(np.eye(6) - np.outer(roll, roll) / (roll @ roll))[0][:, :5]
+        A = np.hstack([np.cross(p, n), n]) @ D @ B
+        b = np.einsum("ij,ij->i", target_vertices[j[ok]] - X[ok], n)
+        H, g = A.T @ A / len(A), A.T @ b / len(A)
+        lam, U = np.linalg.eigh(H)
+        pinned = lam > degenerate * lam[-1]
+        step = U[:, pinned] @ ((U[:, pinned].T @ g) / lam[pinned])
+        n_degenerate = int((~pinned).sum())
+        if n_degenerate:
+            # The matches' least-squares step, x = (ω, t): X + ω × X + t ≈ matches.
+            q = X - c
+            J = np.zeros((len(q), 3, 6))
+            J[:, :, :3] = -np.cross(q[:, :, None], np.eye(3)[None], axis=1)  # -[q]x
+            J[:, :, 3:] = np.eye(3)
+            Jd = J @ D @ B
+            Hm = np.einsum("k,kij,kil->jl", w, Jd, Jd)
+            gm = np.einsum("k,kij,ki->j", w, Jd, matches - X)
+            free = U[:, ~pinned]
+            step = step + free @ (free.T @ np.linalg.lstsq(Hm, gm, rcond=None)[0])
+        x = D @ B @ step
+        dT = np.eye(4)
+        dT[:3, :3] = Rotation.from_rotvec(x[:3]).as_matrix()
+        dT[:3, 3] = x[3:] + c - dT[:3, :3] @ c
+        T = dT @ T
+        if np.linalg.norm(step) < 1e-7:
+            break
+    return T, n_degenerate
+
+
 # -- finger contacts by ray casting ----------------------------------------------------------------
 def _ray_hits(
     origins: np.ndarray, direction: np.ndarray, tri: np.ndarray, max_t: float
@@ -498,6 +598,38 @@ def _points_in_gripper(
     return n
 
 
+def clear_opening(
+    vertices: np.ndarray,
+    T_world_tool: np.ndarray,
+    opening: float,
+    *,
+    gripper: GripperGeometry = PG70,
+    step: float = 0.004,
+    widen: int = 4,
+) -> float:
+    """The smallest jaw opening, from ``opening`` up by ``step`` (``widen`` times at most), whose
+    fingers hold none of the target's vertices (else the one holding fewest).
+
+    The source's opening leaves 4 mm each side of its contacts; a transferred grasp has the
+    map's and the reconstruction's errors on top. On a reconstructed cable C1 the perceived
+    plug reached 3 mm into one finger of the ground-truth transfer, and re-planning fled the
+    "collision" by lifting and tilting the grasp onto the plug's top edge, which it lost in the
+    lift.
+    """
+    best, best_n = float(opening), None
+    for k in range(widen + 1):
+        o = min(float(opening) + k * step, gripper.max_opening)
+        local = (vertices - T_world_tool[:3, 3]) @ T_world_tool[:3, :3]
+        n = sum(
+            int(np.all(np.abs(local - c) < h, axis=1).sum()) for c, h in gripper.boxes(o)[1:]
+        )
+        if best_n is None or n < best_n:
+            best, best_n = o, n
+        if n == 0 or o >= gripper.max_opening:
+            break
+    return best
+
+
 def replan(
     T_world_tool: np.ndarray,
     target_contacts: np.ndarray,
@@ -619,6 +751,8 @@ class TransferResult(NamedTuple):
     """IK check of the final grasp."""
     symmetry: int = -1
     """Self-map of the region the context chose over the region's own fit (-1: none)."""
+    refine_shift: float = 0.0
+    """Mean displacement of the region by :func:`refine_region_fit`, m."""
 
 
 def transfer_grasp(
@@ -665,19 +799,29 @@ def transfer_grasp(
     fit = robust_rigid_transform(V_X, V_Y, prior_rotation=prior, seed=seed)
     T = fit.T
     symmetry = -1
+    normals = model.mesh.vertex_normals @ model.T_world_object[:3, :3].T
     if prior is None:
         # A region its own matches cannot orient (a turned hand-wheel fits as well as the
-        # right one) takes the turn its surroundings agree with; its matches, and so the
-        # contacts the re-planning aims at, are then read off the chosen fit.
-        normals = model.mesh.vertex_normals @ model.T_world_object[:3, :3].T
+        # right one) takes the turn its surroundings agree with.
         T, symmetry = _disambiguate_symmetry(
             T, src_world, model.region_vertex_ids, normals, target_vertices, source_to_target,
             seed=seed,
         )  # fmt: skip
         if symmetry >= 0:
-            source_to_target = np.array(source_to_target, copy=True)
-            moved = _apply(T, V_X)
-            source_to_target[model.region_vertex_ids] = cKDTree(target_vertices).query(moved)[1]
+            V_Y = _apply(T, V_X)
+    # The target's own surface then settles the fit where its shape pins it. The region's
+    # matches, and so the contacts the re-planning aims at, are read off the final fit.
+    T_fit = T
+    T, _ = refine_region_fit(
+        T, V_X, normals[model.region_vertex_ids], target_vertices,
+        Mesh(target_vertices, target_faces, validate=False).vertex_normals, V_Y, fit.threshold,
+        fixed_axis=None if prior is None else _long_axis(V_X),
+    )  # fmt: skip
+    refine_shift = float(np.linalg.norm(_apply(T, V_X) - _apply(T_fit, V_X), axis=1).mean())
+    if symmetry >= 0 or refine_shift > 0.0:
+        source_to_target = np.array(source_to_target, copy=True)
+        moved = _apply(T, V_X)
+        source_to_target[model.region_vertex_ids] = cKDTree(target_vertices).query(moved)[1]
     # 10 inlier thresholds = 1.5 RMS radii of the region: a contact matched further than that
     # from the fit's image of it is off the region.
     cutoff = 10.0 * fit.threshold
@@ -699,7 +843,8 @@ def transfer_grasp(
         # table), and the re-planning pulls a grasp back onto its matched contacts.
         for i in range(min(n_rescue, n)):
             p_i = _matched_contacts(model, i, target_vertices, source_to_target, T, cutoff)
-            rescued = _replan_transferred(model, i, T, p_i, target_vertices, target_faces,
+            o_i = clear_opening(target_vertices, T @ grasps.T_world_tool[i], grasps.opening[i])
+            rescued = _replan_transferred(model, i, T, p_i, o_i, target_vertices, target_faces,
                                           reachable, params)  # fmt: skip
             if rescued.reachable:
                 chosen, rp, p_Y = i, rescued, p_i
@@ -711,7 +856,7 @@ def transfer_grasp(
             + (f", nor does re-planning rescue the first {min(n_rescue, n)}" if params else "")
         )
     g_Y = T @ grasps.T_world_tool[chosen]
-    opening = float(grasps.opening[chosen])
+    opening = clear_opening(target_vertices, g_Y, grasps.opening[chosen])
     if p_Y is None:
         p_Y = _matched_contacts(model, chosen, target_vertices, source_to_target, T, cutoff)
     if params is None:
@@ -719,10 +864,10 @@ def transfer_grasp(
         err = float(np.linalg.norm(c - p_Y, axis=1).mean())
         return TransferResult(
             g_Y, opening, T, fit.rms, float(fit.inliers.mean()), chosen, tried, p_Y, err, err,
-            True, symmetry,
+            True, symmetry, refine_shift,
         )  # fmt: skip
     if rp is None:
-        rp = _replan_transferred(model, chosen, T, p_Y, target_vertices, target_faces,
+        rp = _replan_transferred(model, chosen, T, p_Y, opening, target_vertices, target_faces,
                                  reachable, params)  # fmt: skip
     final = rp.T_world_tool if rp.reachable else g_Y
     return TransferResult(
@@ -738,6 +883,7 @@ def transfer_grasp(
         rp.contact_error_after if rp.reachable else rp.contact_error_before,
         True,
         symmetry,
+        refine_shift,
     )
 
 
@@ -790,6 +936,7 @@ def _replan_transferred(
     index: int,
     T_region: np.ndarray,
     target_contacts: np.ndarray,
+    opening: float,
     target_vertices: np.ndarray,
     target_faces: np.ndarray,
     reachable: Reachable,
@@ -802,7 +949,7 @@ def _replan_transferred(
         target_contacts,
         target_vertices,
         target_faces,
-        float(model.grasps.opening[index]),
+        opening,
         reachable,
         source_contacts_tool=(model.grasps.contacts_world[index] - T_src[:3, 3]) @ T_src[:3, :3],
         params=params,

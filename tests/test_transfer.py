@@ -8,11 +8,14 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from fmgrasp_env.errors import EmptyRegionError
+from fmgrasp_env.gripper import PG70
 from fmgrasp_env.transfer import (
     ReplanParams,
     _disambiguate_symmetry,
+    clear_opening,
     finger_contacts,
     kabsch,
+    refine_region_fit,
     region_symmetries,
     replan,
     robust_rigid_transform,
@@ -149,6 +152,67 @@ def test_context_turns_a_wheel_whose_matches_are_turned(pipe):
     assert k == -1 and np.allclose(T, fit.T)
 
 
+def _plug_surface(n=24):
+    """Points and outward normals on the faces of a 40 x 25 x 18 mm box (a cable's plug)."""
+    half = np.array([0.020, 0.0125, 0.009])
+    pts, nrm = [], []
+    u = np.linspace(-1.0, 1.0, n)
+    a, b = np.meshgrid(u, u)
+    for axis in range(3):
+        for sign in (-1.0, 1.0):
+            p = np.zeros((a.size, 3))
+            others = [k for k in range(3) if k != axis]
+            p[:, others[0]] = a.ravel() * half[others[0]]
+            p[:, others[1]] = b.ravel() * half[others[1]]
+            p[:, axis] = sign * half[axis]
+            pts.append(p)
+            nrm.append(np.tile(np.eye(3)[axis] * sign, (len(p), 1)))
+    return np.concatenate(pts), np.concatenate(nrm)
+
+
+def _tube_surface(length, radius=0.006, n_len=200, n_around=24):
+    x, a = np.meshgrid(np.linspace(-length / 2, length / 2, n_len), np.linspace(0, 2 * np.pi, n_around, endpoint=False))
+    nrm = np.stack([np.zeros(x.size), np.cos(a.ravel()), np.sin(a.ravel())], axis=1)
+    return np.column_stack([x.ravel(), radius * nrm[:, 1:]]), nrm
+
+
+def _place(T, P):
+    return P @ T[:3, :3].T + T[:3, 3]
+
+
+def test_region_refinement_lays_matches_that_slid_1_cm_onto_the_surface():
+    # Matches of a plug 8 mm off along it and 4 mm across (a map's typical error on a
+    # reconstructed cable); the target surface pins a box's pose completely.
+    P, N = _plug_surface()
+    T_true = np.eye(4)
+    T_true[:3, :3] = Rotation.from_euler("z", 35, degrees=True).as_matrix()
+    T_true[:3, 3] = [0.6, 0.1, 0.009]
+    rng = np.random.default_rng(0)
+    Q = _place(T_true, P) + T_true[:3, :3] @ [0.008, 0.004, 0.0] + rng.normal(0, 1e-3, P.shape)
+    V, NV = _place(T_true, P), N @ T_true[:3, :3].T
+    fit = robust_rigid_transform(P, Q, seed=0)
+    before = np.linalg.norm(_place(fit.T, P) - V, axis=1).mean()
+    T, free = refine_region_fit(fit.T, P, N, V, NV, Q, fit.threshold)
+    after = np.linalg.norm(_place(T, P) - V, axis=1).mean()
+    assert before > 0.008 and after < 5e-4 and free == 0
+
+
+def test_region_refinement_leaves_a_tube_where_its_matches_put_it_along_itself():
+    # The middle 7 cm of a straight 30 cm tube: its surface pins the cross-section, not where
+    # along the tube it is, nor its roll; there the matches (6 mm down the tube) keep their say.
+    V, NV = _tube_surface(0.30)
+    inside = np.abs(V[:, 0]) < 0.035
+    P, N = V[inside], NV[inside]
+    Q = P + [0.006, 0.0, 0.003]  # 6 mm along, 3 mm off the axis
+    T0 = kabsch(P, Q)
+    T, free = refine_region_fit(T0, P, N, V, NV, Q, 0.003)
+    moved = _place(T, P)
+    shift = (moved - P).mean(axis=0)
+    assert free >= 1
+    assert shift[0] == pytest.approx(0.006, abs=5e-4)  # along: the matches'
+    assert np.abs(shift[1:]).max() < 5e-4  # across: back on the tube
+
+
 def test_robust_fit_rejects_too_few_points():
     with pytest.raises(EmptyRegionError):
         robust_rigid_transform(np.zeros((2, 3)), np.zeros((2, 3)))
@@ -177,6 +241,23 @@ def test_pad_ray_casts_hit_the_box_faces():
     np.testing.assert_allclose(travel, [0.014, 0.014], atol=1e-9)
     contacts, travel = finger_contacts(v, f, _top_grasp(y_offset=0.2), opening=0.068)
     assert np.isinf(travel).all() and np.isnan(contacts).all()
+
+
+def test_opening_widens_until_the_fingers_clear_the_perceived_surface():
+    box = trimesh.creation.box(extents=(0.04, 0.06, 0.10)).subdivide().subdivide().subdivide()
+    box.apply_translation([0.6, 0.0, 0.05])
+    v = np.asarray(box.vertices)
+    # Centred on the 40 mm box, 48 mm open: 4 mm each side, nothing to widen.
+    assert clear_opening(v, _top_grasp(), 0.048) == pytest.approx(0.048)
+    # 5 mm off centre (a transfer's error): the +y finger's inner face is 1 mm inside the box
+    # until the jaws open one 4 mm step more; 11 mm off, four steps.
+    off = _top_grasp()
+    off[:3, 3] += off[:3, 1] * -0.005
+    assert clear_opening(v, off, 0.048) == pytest.approx(0.052)
+    off[:3, 3] += off[:3, 1] * -0.006
+    assert clear_opening(v, off, 0.048) == pytest.approx(0.064)
+    # Never past the gripper's stroke.
+    assert clear_opening(v, off, 0.060, widen=10) <= PG70.max_opening
 
 
 def test_replanning_lowers_contact_error_of_a_perturbed_grasp():
