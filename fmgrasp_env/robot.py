@@ -171,6 +171,7 @@ class Robot:
         self._lower = m.jnt_range[:7, 0]
         self._upper = m.jnt_range[:7, 1]
         self._last_q = np.array(HOME_Q)
+        self._solved: dict[bytes, np.ndarray] = {}
         self._fromto = np.zeros(6)
         # Basic slices instead of index arrays where the ids are contiguous (cheaper per tick).
         self._pos_idx = _as_slice(scene.pos_actuators)
@@ -185,9 +186,16 @@ class Robot:
 
         Tries ``q0`` if given, then a seed aimed at the target (home turned by joint 1 toward
         the target and by joint 7 to its yaw), then the previous solution, until one converges.
+        Without ``q0``, a target solved before starts from its solution: the previous solution
+        depends on what was asked last, and a pliers grasp the policy's check had solved from
+        it failed when the trial asked again after other queries (its aimed seed ends with a
+        finger on the table).
         """
         T_world_tool = np.asarray(T_world_tool, dtype=float)
+        key = np.round(T_world_tool, 6).tobytes()
         starts = [np.asarray(q0, dtype=float)] if q0 is not None else []
+        if q0 is None and key in self._solved:
+            starts.append(self._solved[key])
         aimed = self._aimed_seed(T_world_tool)
         starts.append(aimed)
         if not np.allclose(self._last_q, aimed):
@@ -210,6 +218,10 @@ class Robot:
         assert best is not None
         if best.converged:
             self._last_q = best.q.copy()
+            if q0 is None:
+                if len(self._solved) >= 512:
+                    self._solved.pop(next(iter(self._solved)))
+                self._solved[key] = best.q.copy()
         return best._replace(iterations=total)
 
     def _aimed_seed(self, T_world_tool: np.ndarray) -> np.ndarray:
