@@ -620,9 +620,7 @@ def clear_opening(
     for k in range(widen + 1):
         o = min(float(opening) + k * step, gripper.max_opening)
         local = (vertices - T_world_tool[:3, 3]) @ T_world_tool[:3, :3]
-        n = sum(
-            int(np.all(np.abs(local - c) < h, axis=1).sum()) for c, h in gripper.boxes(o)[1:]
-        )
+        n = sum(int(np.all(np.abs(local - c) < h, axis=1).sum()) for c, h in gripper.boxes(o)[1:])
         if best_n is None or n < best_n:
             best, best_n = o, n
         if n == 0 or o >= gripper.max_opening:
@@ -765,6 +763,9 @@ def transfer_grasp(
     replan_params: ReplanParams | None = ReplanParams(),
     max_grasps: int = 50,
     n_rescue: int = 5,
+    n_fits: int = 4,
+    ring_width: float = 0.05,
+    ring_margin: float = 0.5,
     seed: int = 0,
 ) -> TransferResult:
     """Algorithm 1 of the paper.
@@ -779,6 +780,9 @@ def transfer_grasp(
         max_grasps: how many ranked grasps to try before giving up.
         n_rescue: when none of them passes IK, how many of the best are re-planned (whose
             cost carries the unreachability penalty Ψ) before giving up.
+        n_fits: region fits from this many RANSAC seeds (``seed``, ``seed + 1``, ...); the
+            first is kept unless another lays the ``ring_width`` ring around the region
+            nearer its matches by the factor ``ring_margin`` (median distance).
         seed: seed of the robust fit and the re-planning search.
 
     Raises:
@@ -796,32 +800,34 @@ def transfer_grasp(
     prior = None
     if _long_axis(V_X) is not None:
         prior = _table_prior(model, source_to_target, target_vertices, seed)
-    fit = robust_rigid_transform(V_X, V_Y, prior_rotation=prior, seed=seed)
-    T = fit.T
-    symmetry = -1
     normals = model.mesh.vertex_normals @ model.T_world_object[:3, :3].T
-    if prior is None:
-        # A region its own matches cannot orient (a turned hand-wheel fits as well as the
-        # right one) takes the turn its surroundings agree with.
-        T, symmetry = _disambiguate_symmetry(
-            T, src_world, model.region_vertex_ids, normals, target_vertices, source_to_target,
-            seed=seed,
-        )  # fmt: skip
-        if symmetry >= 0:
-            V_Y = _apply(T, V_X)
-    # The target's own surface then settles the fit where its shape pins it. The region's
-    # matches, and so the contacts the re-planning aims at, are read off the final fit.
-    T_fit = T
-    T, _ = refine_region_fit(
-        T, V_X, normals[model.region_vertex_ids], target_vertices,
-        Mesh(target_vertices, target_faces, validate=False).vertex_normals, V_Y, fit.threshold,
-        fixed_axis=None if prior is None else _long_axis(V_X),
-    )  # fmt: skip
-    refine_shift = float(np.linalg.norm(_apply(T, V_X) - _apply(T_fit, V_X), axis=1).mean())
-    if symmetry >= 0 or refine_shift > 0.0:
-        source_to_target = np.array(source_to_target, copy=True)
-        moved = _apply(T, V_X)
-        source_to_target[model.region_vertex_ids] = cKDTree(target_vertices).query(moved)[1]
+    target_normals = Mesh(target_vertices, target_faces, validate=False).vertex_normals
+    fits = [
+        _fit_region(
+            model, V_Y, prior, normals, target_vertices, target_normals, source_to_target, seed + k
+        )
+        for k in range(max(1, n_fits))
+    ]
+    best = fits[0]
+    ring = _context_ring(src_world, model.region_vertex_ids, ring_width)
+    if len(fits) > 1 and len(ring) >= 10:
+        # RANSAC's largest consensus can be a wrong one: on a reconstructed cable C3 the plug's
+        # matches (16 % consistent) fitted it 34 mm off, turned, for two of five seeds. The
+        # ring of vertices around the region is not part of that vote; a fit from another
+        # start replaces the first only if it lays the ring nearer the ring's own matches by
+        # a factor of 2 (right fits: 5 mm median, the turned ones: 100-116 mm).
+        best = fits[
+            _context_choice(
+                [f.T for f in fits],
+                src_world[ring],
+                target_vertices[source_to_target[ring]],
+                ring_margin,
+            )
+        ]
+    T, fit, symmetry, refine_shift = best
+    # The region's matches, and so the contacts the re-planning aims at, are read off the fit.
+    source_to_target = np.array(source_to_target, copy=True)
+    source_to_target[model.region_vertex_ids] = cKDTree(target_vertices).query(_apply(T, V_X))[1]
     # 10 inlier thresholds = 1.5 RMS radii of the region: a contact matched further than that
     # from the fit's image of it is off the region.
     cutoff = 10.0 * fit.threshold
@@ -885,6 +891,58 @@ def transfer_grasp(
         symmetry,
         refine_shift,
     )
+
+
+def _context_choice(
+    transforms: list[np.ndarray], ring_source: np.ndarray, ring_matches: np.ndarray, margin: float
+) -> int:
+    """Index of the transform that lays ``ring_source`` nearest ``ring_matches`` (median
+    distance); the first wins unless another beats it by the factor ``margin``."""
+    scores = [
+        float(np.median(np.linalg.norm(_apply(T, ring_source) - ring_matches, axis=1)))
+        for T in transforms
+    ]
+    k = int(np.argmin(scores))
+    return k if scores[k] < margin * scores[0] else 0
+
+
+class _RegionFit(NamedTuple):
+    T: np.ndarray
+    fit: RigidFit
+    symmetry: int
+    refine_shift: float
+
+
+def _fit_region(
+    model,
+    V_Y: np.ndarray,
+    prior: np.ndarray | None,
+    normals: np.ndarray,
+    target_vertices: np.ndarray,
+    target_normals: np.ndarray,
+    source_to_target: np.ndarray,
+    seed: int,
+) -> _RegionFit:
+    """Robust fit of the region's matches, its symmetric turn, then the surface refinement."""
+    ids = model.region_vertex_ids
+    V_X = model.vertices_world[ids]
+    fit = robust_rigid_transform(V_X, V_Y, prior_rotation=prior, seed=seed)
+    T, symmetry = fit.T, -1
+    if prior is None:
+        # A region its own matches cannot orient (a turned hand-wheel fits as well as the
+        # right one) takes the turn its surroundings agree with.
+        T, symmetry = _disambiguate_symmetry(
+            T, model.vertices_world, ids, normals, target_vertices, source_to_target, seed=seed
+        )
+        if symmetry >= 0:
+            V_Y = _apply(T, V_X)
+    # The target's own surface then settles the fit where its shape pins it.
+    T_refined, _ = refine_region_fit(
+        T, V_X, normals[ids], target_vertices, target_normals, V_Y, fit.threshold,
+        fixed_axis=None if prior is None else _long_axis(V_X),
+    )  # fmt: skip
+    shift = float(np.linalg.norm(_apply(T_refined, V_X) - _apply(T, V_X), axis=1).mean())
+    return _RegionFit(T_refined, fit, symmetry, shift)
 
 
 def _table_prior(

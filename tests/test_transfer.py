@@ -11,6 +11,7 @@ from fmgrasp_env.errors import EmptyRegionError
 from fmgrasp_env.gripper import PG70
 from fmgrasp_env.transfer import (
     ReplanParams,
+    _context_choice,
     _disambiguate_symmetry,
     clear_opening,
     finger_contacts,
@@ -171,7 +172,10 @@ def _plug_surface(n=24):
 
 
 def _tube_surface(length, radius=0.006, n_len=200, n_around=24):
-    x, a = np.meshgrid(np.linspace(-length / 2, length / 2, n_len), np.linspace(0, 2 * np.pi, n_around, endpoint=False))
+    x, a = np.meshgrid(
+        np.linspace(-length / 2, length / 2, n_len),
+        np.linspace(0, 2 * np.pi, n_around, endpoint=False),
+    )
     nrm = np.stack([np.zeros(x.size), np.cos(a.ravel()), np.sin(a.ravel())], axis=1)
     return np.column_stack([x.ravel(), radius * nrm[:, 1:]]), nrm
 
@@ -203,7 +207,7 @@ def test_region_refinement_leaves_a_tube_where_its_matches_put_it_along_itself()
     V, NV = _tube_surface(0.30)
     inside = np.abs(V[:, 0]) < 0.035
     P, N = V[inside], NV[inside]
-    Q = P + [0.006, 0.0, 0.003]  # 6 mm along, 3 mm off the axis
+    Q = P + np.array([0.006, 0.0, 0.003])  # 6 mm along, 3 mm off the axis
     T0 = kabsch(P, Q)
     T, free = refine_region_fit(T0, P, N, V, NV, Q, 0.003)
     moved = _place(T, P)
@@ -211,6 +215,24 @@ def test_region_refinement_leaves_a_tube_where_its_matches_put_it_along_itself()
     assert free >= 1
     assert shift[0] == pytest.approx(0.006, abs=5e-4)  # along: the matches'
     assert np.abs(shift[1:]).max() < 5e-4  # across: back on the tube
+
+
+def test_context_picks_the_fit_that_lays_the_surroundings_on_their_matches():
+    # A plug at the end of a cord: the cord's first 5 cm is the ring around the region.
+    rng = np.random.default_rng(4)
+    ring = np.column_stack([np.linspace(0.02, 0.07, 60), np.zeros(60), np.zeros(60)])
+    T_true = np.eye(4)
+    T_true[:3, 3] = [0.5, 0.1, 0.0]
+    matches = _place(T_true, ring) + rng.normal(0, 0.003, ring.shape)
+    turned = T_true.copy()
+    turned[:3, :3] = Rotation.from_euler("z", 180, degrees=True).as_matrix()  # plug reversed
+    nudged = T_true.copy()
+    nudged[:3, 3] += 0.001
+    # The turned first fit loses to the right one; a right first fit keeps its place against
+    # one barely better (the factor-2 margin).
+    assert _context_choice([turned, nudged, T_true], ring, matches, 0.5) in (1, 2)
+    assert _context_choice([nudged, T_true, turned], ring, matches, 0.5) == 0
+    assert _context_choice([T_true], ring, matches, 0.5) == 0
 
 
 def test_robust_fit_rejects_too_few_points():
