@@ -49,6 +49,22 @@ def test_resume_skips_finished_trials(serial):
     assert (out / "trials.csv").read_text() == before
 
 
+def test_resume_rewrites_a_csv_written_in_older_columns(serial, tmp_path):
+    # A trials.csv from a version without a column: appending rows in today's columns would
+    # shift every later field under the wrong header.
+    out, rows = serial
+    old_cols = [c for c in ev.COLUMNS if c != "region_refine_shift"]
+    with open(tmp_path / "trials.csv", "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=old_cols, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    again = ev.run_trials(_specs(), tmp_path, jobs=1, perception="true", progress=False)
+    with open(tmp_path / "trials.csv", newline="", encoding="utf-8") as fh:
+        assert next(csv.reader(fh)) == list(ev.COLUMNS)
+    assert [r["failure"] for r in again] == [r["failure"] for r in rows]
+    assert all(r["region_refine_shift"] == "" for r in again)
+
+
 def test_parallel_jobs_give_the_same_rows(serial, tmp_path):
     _, rows = serial
     par = ev.run_trials(_specs(), tmp_path, jobs=2, perception="true", progress=False)
