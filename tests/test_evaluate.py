@@ -52,7 +52,7 @@ def test_resume_skips_finished_trials(serial):
 def test_resume_rewrites_a_csv_written_in_older_columns(serial, tmp_path):
     # A trials.csv from a version without a column: appending rows in today's columns would
     # shift every later field under the wrong header.
-    out, rows = serial
+    _, rows = serial
     old_cols = [c for c in ev.COLUMNS if c != "region_refine_shift"]
     with open(tmp_path / "trials.csv", "w", newline="", encoding="utf-8") as fh:
         w = csv.DictWriter(fh, fieldnames=old_cols, extrasaction="ignore")
