@@ -427,10 +427,26 @@ def success_rates(rows: Sequence[dict[str, str]], policy: str, **where: str) -> 
     return tuple(float(100.0 * np.mean([r[t] == "1" for r in sel])) for t in TESTS)
 
 
+_PROVIDED = ("fm", "cpd", "icp", "oracle")
+
+
+def _policy_order(rows: Sequence[dict[str, str]]) -> list[str]:
+    """The provided policies in their usual order, then any others alphabetically."""
+    names = {r["policy"] for r in rows}
+    return [p for p in _PROVIDED if p in names] + sorted(names - set(_PROVIDED))
+
+
+def _policy_colour(policy: str, policies: Sequence[str]) -> str:
+    """One colour per policy in every plot (fm blue, cpd orange, icp green, oracle red)."""
+    if policy in _PROVIDED:
+        return f"C{_PROVIDED.index(policy)}"
+    others = [p for p in policies if p not in _PROVIDED]
+    return f"C{len(_PROVIDED) + others.index(policy)}"
+
+
 def write_table(rows: Sequence[dict[str, str]], path: str | os.PathLike[str]) -> str:
     """Table I layout: per object and configuration, Lift / Rot. / Shake / Part per method."""
-    policies = [p for p in ("fm", "cpd", "icp", "oracle") if any(r["policy"] == p for r in rows)]
-    policies += sorted({r["policy"] for r in rows} - set(policies))
+    policies = _policy_order(rows)
     objects = sorted({r["object"] for r in rows})
     head = "| object | config | " + " | ".join(f"{p} L / R / S / P" for p in policies) + " |"
     lines = [
@@ -497,14 +513,13 @@ def write_plots(rows: Sequence[dict[str, str]], out_dir: str | os.PathLike[str])
     import matplotlib.pyplot as plt
 
     out = Path(out_dir)
-    policies = [p for p in ("fm", "cpd", "icp", "oracle") if any(r["policy"] == p for r in rows)]
-    policies += sorted({r["policy"] for r in rows} - set(policies))
+    policies = _policy_order(rows)
     paths = []
     fig, ax = plt.subplots(figsize=(7, 3.6))
     w = 0.8 / max(1, len(policies))
     for i, p in enumerate(policies):
         vals = success_rates(rows, p)
-        ax.bar(np.arange(4) + i * w, vals, w, label=p)
+        ax.bar(np.arange(4) + i * w, vals, w, label=p, color=_policy_colour(p, policies))
         if p in PAPER_TOTALS:
             ax.scatter(
                 np.arange(4) + i * w, PAPER_TOTALS[p], marker="_", s=200, color="k", zorder=3
@@ -526,7 +541,8 @@ def write_plots(rows: Sequence[dict[str, str]], out_dir: str | os.PathLike[str])
     )
     for ax, obj in zip(axes[0], objects, strict=True):
         for i, p in enumerate(policies):
-            ax.bar(np.arange(4) + i * w, success_rates(rows, p, object=obj), w, label=p)
+            rates = success_rates(rows, p, object=obj)
+            ax.bar(np.arange(4) + i * w, rates, w, label=p, color=_policy_colour(p, policies))
         ax.set_xticks(np.arange(4) + w * (len(policies) - 1) / 2, ["L", "R", "S", "P"])
         ax.set_title(obj)
         ax.set_ylim(0, 105)
@@ -548,7 +564,7 @@ def write_sweep_plot(rows: Sequence[dict[str, str]], path: str | os.PathLike[str
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    policies = sorted({r["policy"] for r in rows})
+    policies = _policy_order(rows)
     mags = sorted({float(r["magnitude"]) for r in rows if r["magnitude"]})
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4), sharey=True)
     for p in policies:
@@ -561,8 +577,8 @@ def write_sweep_plot(rows: Sequence[dict[str, str]], path: str | os.PathLike[str
             ]
             shake.append(100 * np.mean([r["shake"] == "1" for r in sel]))
             part.append(100 * np.mean([r["part"] == "1" for r in sel]))
-        axes[0].plot(mags, shake, "o-", label=p)
-        axes[1].plot(mags, part, "o-", label=p)
+        axes[0].plot(mags, shake, "o-", label=p, color=_policy_colour(p, policies))
+        axes[1].plot(mags, part, "o-", label=p, color=_policy_colour(p, policies))
     axes[0].set_title("passed lift, rotation and shake")
     axes[1].set_title("fingers on the chosen region")
     for ax in axes:
