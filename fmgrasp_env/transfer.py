@@ -936,11 +936,19 @@ def _fit_region(
         )
         if symmetry >= 0:
             V_Y = _apply(T, V_X)
-    # The target's own surface then settles the fit where its shape pins it.
+    # The target's own surface then settles the fit where its shape pins it, unless the
+    # matches agree on a rigid motion (half of them or more within the threshold) and the
+    # refinement would take a fifth of that agreement away: a region that bends (the teddy's
+    # arm) has no rigid pose on the surface, and on true targets ICP moved the oracle's arm fit
+    # 6-11 mm off its matches, where two of four grasps dropped the bear in the lift.
     T_refined, _ = refine_region_fit(
         T, V_X, normals[ids], target_vertices, target_normals, V_Y, fit.threshold,
         fixed_axis=None if prior is None else _long_axis(V_X),
     )  # fmt: skip
+    agree = float((np.linalg.norm(_apply(T, V_X) - V_Y, axis=1) < fit.threshold).mean())
+    kept = float((np.linalg.norm(_apply(T_refined, V_X) - V_Y, axis=1) < fit.threshold).mean())
+    if agree >= 0.5 and kept < 0.8 * agree:
+        T_refined = T
     shift = float(np.linalg.norm(_apply(T_refined, V_X) - _apply(T, V_X), axis=1).mean())
     return _RegionFit(T_refined, fit, symmetry, shift)
 
