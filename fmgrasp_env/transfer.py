@@ -257,16 +257,25 @@ def region_symmetries(
     return found
 
 
-_SYMMETRY_CACHE: dict[tuple, tuple[np.ndarray, list[np.ndarray]]] = {}
+_SYMMETRY_CACHE: dict[tuple, list[np.ndarray]] = {}
+_RING_CACHE: dict[tuple, np.ndarray] = {}
 
 
 def _context_ring(source_vertices: np.ndarray, region_ids: np.ndarray, width: float) -> np.ndarray:
-    """Ids of the source vertices outside the region within ``width`` of it."""
-    outside = np.setdiff1d(np.arange(len(source_vertices)), region_ids)
-    if len(outside) == 0:
-        return outside
-    d = cKDTree(source_vertices[region_ids]).query(source_vertices[outside])[0]
-    return outside[d < width]
+    """Ids of the source vertices outside the region within ``width`` of it.
+
+    It depends on the source only, which every trial of a grasp model shares: cached.
+    """
+    key = (hash(source_vertices.tobytes()), hash(region_ids.tobytes()), width)
+    if key not in _RING_CACHE:
+        if len(_RING_CACHE) > 64:
+            _RING_CACHE.clear()
+        outside = np.setdiff1d(np.arange(len(source_vertices)), region_ids)
+        if len(outside):
+            d = cKDTree(source_vertices[region_ids]).query(source_vertices[outside])[0]
+            outside = outside[d < width]
+        _RING_CACHE[key] = outside
+    return _RING_CACHE[key]
 
 
 def _disambiguate_symmetry(
@@ -294,28 +303,23 @@ def _disambiguate_symmetry(
     # The ring and the self-maps depend on the source only, which every trial of a grasp
     # model shares: found once, then cached.
     P, N = source_vertices[region_ids], source_normals[region_ids]
+    ring = _context_ring(source_vertices, region_ids, ring_width)
     key = (hash(source_vertices.tobytes()), hash(N.tobytes()), hash(region_ids.tobytes()),
            ring_width, seed)  # fmt: skip
     if key not in _SYMMETRY_CACHE:
         if len(_SYMMETRY_CACHE) > 64:
             _SYMMETRY_CACHE.clear()
-        ring = _context_ring(source_vertices, region_ids, ring_width)
-        syms = region_symmetries(P, N, seed=seed) if len(ring) >= 10 else []
-        _SYMMETRY_CACHE[key] = (ring, syms)
-    ring, syms = _SYMMETRY_CACHE[key]
+        _SYMMETRY_CACHE[key] = region_symmetries(P, N, seed=seed) if len(ring) >= 10 else []
+    syms = _SYMMETRY_CACHE[key]
     if not syms:
         return T, -1
-    R_src, R_tgt = source_vertices[ring], target_vertices[source_to_target[ring]]
-
-    def score(M: np.ndarray) -> float:
-        return float(np.median(np.linalg.norm(_apply(M, R_src) - R_tgt, axis=1)))
-
-    base = score(T)
-    scores = [score(T @ S) for S in syms]
-    k = int(np.argmin(scores))
-    if scores[k] < margin * base:
-        return T @ syms[k], k
-    return T, -1
+    k = _context_choice(
+        [T] + [T @ S for S in syms],
+        source_vertices[ring],
+        target_vertices[source_to_target[ring]],
+        margin,
+    )
+    return (T @ syms[k - 1], k - 1) if k > 0 else (T, -1)
 
 
 def refine_region_fit(
@@ -591,11 +595,14 @@ def _se3_exp(xi: np.ndarray) -> np.ndarray:
 def _points_in_gripper(
     points: np.ndarray, T_world_tool: np.ndarray, opening: float, gripper
 ) -> int:
+    """Points inside the palm and finger boxes at ``opening``."""
     local = (points - T_world_tool[:3, 3]) @ T_world_tool[:3, :3]
-    n = 0
-    for centre, half in gripper.boxes(opening):
-        n += int(np.all(np.abs(local - centre) < half, axis=1).sum())
-    return n
+    return _count_in_boxes(local, gripper.boxes(opening))
+
+
+def _count_in_boxes(local: np.ndarray, boxes: list[tuple[np.ndarray, np.ndarray]]) -> int:
+    """Tool-frame points inside any of the ``(centre, half_extents)`` boxes, counted per box."""
+    return sum(int(np.all(np.abs(local - c) < h, axis=1).sum()) for c, h in boxes)
 
 
 def clear_opening(
@@ -617,10 +624,10 @@ def clear_opening(
     lift.
     """
     best, best_n = float(opening), None
+    local = (vertices - T_world_tool[:3, 3]) @ T_world_tool[:3, :3]
     for k in range(widen + 1):
         o = min(float(opening) + k * step, gripper.max_opening)
-        local = (vertices - T_world_tool[:3, 3]) @ T_world_tool[:3, :3]
-        n = sum(int(np.all(np.abs(local - c) < h, axis=1).sum()) for c, h in gripper.boxes(o)[1:])
+        n = _count_in_boxes(local, gripper.boxes(o)[1:])
         if best_n is None or n < best_n:
             best, best_n = o, n
         if n == 0 or o >= gripper.max_opening:
