@@ -11,9 +11,9 @@ from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as sla
 
 from correspondence._blas import single_thread_blas
+from correspondence.eigensolvers import smallest_eigenpairs
 from correspondence.errors import DegenerateMeshError, InvalidOptionError
 from correspondence.mesh import Mesh
 from correspondence.validation import _edge_face_counts
@@ -151,7 +151,12 @@ def robust_operators(
 
 
 def compute_spectrum(
-    stiffness: sp.spmatrix, mass: np.ndarray, k: int, *, robust: bool = False
+    stiffness: sp.spmatrix,
+    mass: np.ndarray,
+    k: int,
+    *,
+    robust: bool = False,
+    solver: str = "lanczos",
 ) -> Spectrum:
     """First ``k`` eigenpairs of ``W φ = λ M φ`` by shift-invert Lanczos.
 
@@ -160,23 +165,12 @@ def compute_spectrum(
         mass: ``(n,)`` positive lumped mass.
         k: number of eigenpairs, ``1 <= k < n``.
         robust: recorded in the result.
+        solver: one of :data:`~correspondence.eigensolvers.EIGENSOLVERS`.
     """
-    n = stiffness.shape[0]
-    if not 1 <= k < n:
-        raise InvalidOptionError(f"number of eigenpairs k={k} must lie in [1, {n - 1}]")
-    M = sp.diags(mass).tocsc()
-    W = sp.csc_matrix(stiffness)
-    # Small negative shift: W - σM is positive definite, so the LU never meets a zero pivot.
-    sigma = -1e-2 * float(mass.sum())
-    lu = sla.splu((W - sigma * M).tocsc(), permc_spec="MMD_AT_PLUS_A")
-    op = sla.LinearOperator((n, n), matvec=lu.solve, dtype=np.float64)
-    v0 = np.random.default_rng(0).standard_normal(n)  # fixed start: deterministic output
-    # ARPACK issues many tiny BLAS calls; threaded BLAS only adds contention (measured 5-10x
-    # slower on 2 shared cores), so the solve runs single-threaded.
+    # Krylov solvers issue many small BLAS calls; threaded BLAS only adds contention (measured
+    # 5-10x slower on 2 shared cores), so the solve runs single-threaded.
     with single_thread_blas():
-        evals, evecs = sla.eigsh(W, k=k, M=M, sigma=sigma, OPinv=op, which="LM", v0=v0, tol=1e-9)
-    order = np.argsort(evals)
-    evals, evecs = evals[order], evecs[:, order]
+        evals, evecs = smallest_eigenpairs(stiffness, mass, k, solver=solver)
     evals[0] = max(evals[0], 0.0)
     # Re-normalise against the lumped mass (eigsh already does, up to rounding) and fix signs so
     # the largest-magnitude entry of each eigenfunction is positive (a deterministic convention).
@@ -210,7 +204,12 @@ def _lift_spectrum(spec: Spectrum, mesh: Mesh) -> Spectrum:
 
 
 def mesh_spectrum(
-    mesh: Mesh, k: int = 100, *, mass_kind: str = "voronoi", robust: bool | None = None
+    mesh: Mesh,
+    k: int = 100,
+    *,
+    mass_kind: str = "voronoi",
+    robust: bool | None = None,
+    solver: str = "lanczos",
 ) -> Spectrum:
     """Spectrum of ``mesh`` scaled to unit area, cached in ``mesh.cache``.
 
@@ -220,6 +219,7 @@ def mesh_spectrum(
         mass_kind: see :func:`lumped_mass`.
         robust: force (True) or forbid (False) the tufted Laplacian; None picks it for
             non-manifold meshes only.
+        solver: eigensolver, see :func:`~correspondence.eigensolvers.smallest_eigenpairs`.
 
     Returns:
         A :class:`Spectrum` whose mass sums to 1; a cached spectrum with at least ``k`` pairs is
@@ -229,14 +229,16 @@ def mesh_spectrum(
     surface = mesh.welded
     if robust is None:
         robust = not _is_manifold(surface)
-    key = f"spectrum:{mass_kind}:{'robust' if robust else 'cotan'}"
+    key = f"spectrum:{mass_kind}:{'robust' if robust else 'cotan'}:{solver}"
     cached: Spectrum | None = mesh.cache.get(key)
     if cached is not None and len(cached.evals) >= k:
         return Spectrum(
             cached.evals[:k], cached.evecs[:, :k], cached.mass, cached.stiffness, cached.robust
         )
     if surface is not mesh:
-        spec = _lift_spectrum(mesh_spectrum(surface, k, mass_kind=mass_kind, robust=robust), mesh)
+        spec = _lift_spectrum(
+            mesh_spectrum(surface, k, mass_kind=mass_kind, robust=robust, solver=solver), mesh
+        )
         mesh.cache[key] = spec
         return spec
     area = mesh.area
@@ -246,6 +248,6 @@ def mesh_spectrum(
     else:
         W = cotangent_stiffness(mesh.vertices, mesh.faces)
         mass = lumped_mass(mesh.vertices, mesh.faces, mass_kind) / area
-    spec = compute_spectrum(W, mass, k, robust=bool(robust))
+    spec = compute_spectrum(W, mass, k, robust=bool(robust), solver=solver)
     mesh.cache[key] = spec
     return spec

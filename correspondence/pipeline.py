@@ -29,8 +29,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from correspondence.descriptors import hks, normalize_descriptors, wks
+from correspondence.eigensolvers import EIGENSOLVERS
 from correspondence.errors import InvalidOptionError
-from correspondence.fmap import FMapWeights, build_problem, solve_fmap
+from correspondence.fmap import FMapWeights, build_problem, solve_fmap, truncate_problem
 from correspondence.laplacian import Spectrum, mesh_spectrum
 from correspondence.mesh import Mesh
 from correspondence.pointwise import fmap_to_pointwise, voxel_sample
@@ -39,6 +40,7 @@ from correspondence.refine import (
     Refined,
     bijective_zoomout,
     invert_nearest,
+    polish_bijective,
     spectral_icp,
     zoomout,
 )
@@ -61,6 +63,9 @@ __all__ = ["MIN_MAX_ITER", "FMOptions", "laplacian_commutativity", "match_fm"]
 #: all were exact but the cable (0.33 at 50, 0.003 at 100). The optimisation is ~10 % of a
 #: match's time, so a low cap saves little.
 MIN_MAX_ITER = 50
+
+#: Valid values of ``FMOptions.select``.
+SELECTIONS = ("probe", "refined")
 
 
 @dataclass(frozen=True)
@@ -100,6 +105,9 @@ class FMOptions:
     better than Voronoi on the dataset pairs, ``docs/decisions.md``)."""
     robust: bool | None = None
     """Force / forbid the tufted Laplacian (None: only for non-manifold meshes)."""
+    eigensolver: str = "lanczos"
+    """One of :data:`~correspondence.eigensolvers.EIGENSOLVERS` (block Lanczos measured ~1.7x
+    faster than ARPACK at the same accuracy, ``docs/decisions.md``)."""
     max_iter: int = 150
     """L-BFGS-B iteration cap, at least :data:`MIN_MAX_ITER`."""
     upright: float = 0.0
@@ -108,6 +116,17 @@ class FMOptions:
     Intrinsic energies cannot tell the top of a flat object (pliers, a cable lying down) from
     its bottom, an orientation-preserving self-symmetry; heights above the table can. 0 = off;
     pair it with ``symmetry="upright"`` to rank the symmetry candidates by height agreement."""
+    select: str = "refined"
+    """How the start is chosen: ``"probe"`` by the Laplacian commutativity of its symmetry-probed
+    map (``k_probe`` functions), then only it is refined; ``"refined"`` refines every start and
+    compares the refined maps (twice the refinement work)."""
+    sample_to_sample: bool = True
+    """Bijective ZoomOut's growth phase matches the samples of one side to the other side's
+    samples only (a third of its nearest-neighbour work); measured on the dataset pairs it also
+    lowered the worst shuffled error 0.044 → 0.009 (``docs/decisions.md``)."""
+    n_full: int = 2
+    """Bijective ZoomOut iterations at ``n_eig`` functions on every vertex of both shapes, run on
+    the chosen start only (the maps can then become exact on a re-ordered copy)."""
     n_subsample: int = 1000
     """Target vertices (farthest-point sample) used inside ZoomOut iterations and for ranking
     symmetry candidates; 0 uses all of them."""
@@ -116,6 +135,14 @@ class FMOptions:
         if self.refine not in REFINEMENTS:
             raise InvalidOptionError(
                 f"refine {self.refine!r} unknown; valid: {', '.join(REFINEMENTS)}"
+            )
+        if self.select not in SELECTIONS:
+            raise InvalidOptionError(
+                f"select {self.select!r} unknown; valid: {', '.join(SELECTIONS)}"
+            )
+        if self.eigensolver not in EIGENSOLVERS:
+            raise InvalidOptionError(
+                f"eigensolver {self.eigensolver!r} unknown; valid: {', '.join(EIGENSOLVERS)}"
             )
         if self.symmetry not in SYMMETRY_CRITERIA:
             raise InvalidOptionError(
@@ -226,6 +253,7 @@ def _refine(
             step=opts.zoomout_step,
             target_subset=sub,
             source_subset=src_sub,
+            sample_to_sample=opts.sample_to_sample,
         )
     if opts.refine == "icp":
         return spectral_icp(C, src, tgt)
@@ -257,11 +285,16 @@ def _disambiguate(
     opts: FMOptions,
     k_final: int,
     sub: np.ndarray | None,
+    src_sub: np.ndarray | None,
     landmarks: tuple[np.ndarray | None, np.ndarray | None],
     descriptors: tuple[np.ndarray, np.ndarray],
     info: dict,
 ) -> np.ndarray:
-    """The symmetry candidate of ``C`` that ``opts.symmetry`` ranks best (briefly refined)."""
+    """The symmetry candidate of ``C`` that ``opts.symmetry`` ranks best (briefly refined).
+
+    The probes match target samples to source samples only: ranking needs the candidates'
+    rough placement, not their last millimetre, and it is a third of the work.
+    """
     candidates = sign_flip_candidates(C, src.evals, opts.n_flips)
     probe_sub = sub if sub is not None else np.arange(target.n_vertices)
     probes = [
@@ -272,6 +305,7 @@ def _disambiguate(
             k_final=min(opts.k_probe, k_final),
             step=opts.zoomout_step,
             target_subset=probe_sub,
+            source_subset=src_sub,
             full_result=False,
         )
         for c in candidates
@@ -295,9 +329,10 @@ def match_fm(source: Mesh, target: Mesh, opts: FMOptions) -> Correspondence:
     """Functional-map correspondence; see :class:`FMOptions` for the knobs."""
     timer = Timer()
     ls, lt = _check_landmarks(opts, source, target)
-    src = mesh_spectrum(source, opts.n_eig, mass_kind=opts.mass, robust=opts.robust)
+    spectrum = dict(mass_kind=opts.mass, robust=opts.robust, solver=opts.eigensolver)
+    src = mesh_spectrum(source, opts.n_eig, **spectrum)
     timer.lap("spectrum_source")
-    tgt = mesh_spectrum(target, opts.n_eig, mass_kind=opts.mass, robust=opts.robust)
+    tgt = mesh_spectrum(target, opts.n_eig, **spectrum)
     timer.lap("spectrum_target")
     d_s = _descriptors(src, opts, ls)
     d_t = _descriptors(tgt, opts, lt)
@@ -314,42 +349,57 @@ def match_fm(source: Mesh, target: Mesh, opts: FMOptions) -> Correspondence:
         src_sub = _target_sample(source, opts.n_subsample, ls)
     info: dict = {}
     geometry_s, geometry_t = _unit_geometry(source), _unit_geometry(target)
-    best: tuple[float, Refined] | None = None
+    # The operators of a smaller basis are leading blocks of the largest one's: build once.
+    full = build_problem(
+        evals_s=src.evals,
+        evecs_s=src.evecs,
+        mass_s=src.mass,
+        evals_t=tgt.evals,
+        evecs_t=tgt.evecs,
+        mass_t=tgt.mass,
+        descr_s=d_s,
+        descr_t=d_t,
+        k_s=max(opts.starts),
+        k_t=max(opts.starts),
+        op_step=opts.op_step,
+        orientation=opts.orientation if use_orient else "none",
+        geometry_s=geometry_s,
+        geometry_t=geometry_t,
+    )
+    timer.lap("operators")
+    starts: list[tuple[float, np.ndarray]] = []
     for k in opts.starts:
-        problem = build_problem(
-            evals_s=src.evals,
-            evecs_s=src.evecs,
-            mass_s=src.mass,
-            evals_t=tgt.evals,
-            evecs_t=tgt.evecs,
-            mass_t=tgt.mass,
-            descr_s=d_s,
-            descr_t=d_t,
-            k_s=k,
-            k_t=k,
-            op_step=opts.op_step,
-            orientation=opts.orientation if use_orient else "none",
-            geometry_s=geometry_s,
-            geometry_t=geometry_t,
+        C = solve_fmap(
+            truncate_problem(full, k, src.evals, tgt.evals), opts.weights, max_iter=opts.max_iter
         )
-        timer.lap("operators")
-        C = solve_fmap(problem, opts.weights, max_iter=opts.max_iter)
         timer.lap("optimise")
         if opts.symmetry != "off" and opts.n_flips > 0:
             C = _disambiguate(
-                C, src, tgt, source, target, opts, k_final, sub, (ls, lt), (d_s, d_t), info
+                C, src, tgt, source, target, opts, k_final, sub, src_sub, (ls, lt), (d_s, d_t), info
             )
             timer.lap("symmetry")
-        refined = _refine(C, src, tgt, opts, k_final, sub, src_sub)
+        starts.append((laplacian_commutativity(C, src.evals, tgt.evals), C))
+    if opts.select == "probe":
+        # Pick the start on its probed map and refine only that one (half the refinement).
+        info["start_scores"] = [score for score, _ in starts]
+        choice = int(np.argmin(info["start_scores"]))
+        refined = _refine(starts[choice][1], src, tgt, opts, k_final, sub, src_sub)
         timer.lap("refine")
-        score = laplacian_commutativity(refined.C_ts, src.evals, tgt.evals)
-        info.setdefault("start_scores", []).append(score)
-        if best is None or score < best[0]:
-            best = (score, refined)
-            info["start_choice"] = k
-    assert best is not None
-    refined = best[1]
+    else:
+        results = []
+        for _, C in starts:
+            results.append(_refine(C, src, tgt, opts, k_final, sub, src_sub))
+            timer.lap("refine")
+        info["start_scores"] = [
+            laplacian_commutativity(r.C_ts, src.evals, tgt.evals) for r in results
+        ]
+        choice = int(np.argmin(info["start_scores"]))
+        refined = results[choice]
+    info["start_choice"] = opts.starts[choice]
     timer.lap("select")
+    if opts.refine == "bijective" and opts.n_full > 0:
+        refined = polish_bijective(refined, src, tgt, n_iter=opts.n_full)
+        timer.lap("polish")
     s2t = refined.source_to_target
     if s2t is None:
         s2t = invert_nearest(refined.target_to_source, src, tgt, refined.C_ts)

@@ -23,6 +23,7 @@ __all__ = [
     "REFINEMENTS",
     "Refined",
     "bijective_zoomout",
+    "polish_bijective",
     "spectral_icp",
     "zoomout",
 ]
@@ -81,6 +82,7 @@ def zoomout(
     k_final: int | None = None,
     step: int = 5,
     target_subset: np.ndarray | None = None,
+    source_subset: np.ndarray | None = None,
     full_result: bool = True,
 ) -> Refined:
     """ZoomOut (Melzi et al. 2019): grow the basis while alternating map ↔ functional map.
@@ -94,6 +96,8 @@ def zoomout(
         target_subset: optional ``(q,)`` target vertices used for the iterations (the
             functional map is then fitted by least squares on them); a sample of ~1000 vertices
             gives the same map for a third of the nearest-neighbour cost.
+        source_subset: optional source vertices the iterations may land on (all by default);
+            with ``full_result`` the final map still lands on every source vertex.
         full_result: compute the final ``target_to_source`` on every target vertex (otherwise
             only on the subset).
     """
@@ -101,16 +105,60 @@ def zoomout(
     k_final = k_avail if k_final is None else min(k_final, k_avail)
     C = C_ts
     sub = target_subset
-    t2s = fmap_to_pointwise(C, source.evecs, target.evecs, target_subset=sub)
+    land = source_subset
+    Phi_s = source.evecs if land is None else source.evecs[land]
+
+    def nearest(Cm: np.ndarray) -> np.ndarray:
+        idx = fmap_to_pointwise(Cm, Phi_s, target.evecs, target_subset=sub)
+        return idx if land is None else land[idx]
+
+    t2s = nearest(C)
     for k in _schedule(C.shape[1], k_final, step):
         if sub is None:
             C = pointwise_to_fmap(t2s, source.evecs, target.evecs, target.mass, k, k)
         else:
             C = subset_pointwise_to_fmap(t2s, sub, source.evecs, target.evecs, target.mass, k, k)
-        t2s = fmap_to_pointwise(C, source.evecs, target.evecs, target_subset=sub)
-    if sub is not None and full_result:
+        t2s = nearest(C)
+    if full_result and (sub is not None or land is not None):
         t2s = fmap_to_pointwise(C, source.evecs, target.evecs)
     return Refined(C, t2s, None)
+
+
+class _Sampled(NamedTuple):
+    """One shape's vertices used by an iteration, with what every iteration reuses."""
+
+    rows: np.ndarray
+    """``(q,)`` vertex ids."""
+    basis: np.ndarray
+    """``(q, K)`` eigenfunctions on them."""
+    weighted: np.ndarray
+    """``(q, K)`` the same times the vertices' mass."""
+    gram: np.ndarray | None
+    """``(K, K)`` ``weightedᵀ basis``; None on every vertex (``Φᵀ M Φ = I``)."""
+
+
+def _sampled(spec: Spectrum, rows: np.ndarray | None) -> _Sampled:
+    if rows is None:
+        return _Sampled(
+            np.arange(len(spec.mass)), spec.evecs, spec.mass[:, None] * spec.evecs, None
+        )
+    rows = np.asarray(rows)
+    basis = spec.evecs[rows]
+    weighted = spec.mass[rows, None] * basis
+    return _Sampled(rows, basis, weighted, weighted.T @ basis)
+
+
+def _fit(side: _Sampled, matches: np.ndarray, evecs_other: np.ndarray, k: int) -> np.ndarray:
+    """``C`` from this side to the other fitted to ``matches`` (least squares on ``side``)."""
+    rhs = side.weighted[:, :k].T @ evecs_other[matches, :k]
+    return rhs if side.gram is None else np.linalg.solve(side.gram[:k, :k], rhs)
+
+
+def _land(C_from: np.ndarray, queries: _Sampled, database: _Sampled) -> np.ndarray:
+    """Vertex of ``database`` nearest each ``queries`` vertex under ``C_from (k_db, k_q)``."""
+    k_db, k_q = C_from.shape
+    idx = nearest_neighbors(queries.basis[:, :k_q] @ C_from.T, database.basis[:, :k_db])
+    return database.rows[idx]
 
 
 def bijective_zoomout(
@@ -123,6 +171,7 @@ def bijective_zoomout(
     n_final: int = 2,
     target_subset: np.ndarray | None = None,
     source_subset: np.ndarray | None = None,
+    sample_to_sample: bool = False,
 ) -> Refined:
     """ZoomOut in both directions with a shared, averaged functional map (BCICP spirit).
 
@@ -132,7 +181,10 @@ def bijective_zoomout(
     not bijective induce different ``C`` in the two directions, so their average is pulled
     toward a bijection; on tubes this also stops the cross-section from twisting along the
     length, which one-directional ZoomOut does not (measured on the cable: 0.026 → 0.003).
-    ``n_final`` extra iterations run at the final size.
+
+    Two phases on the subsets: growth from ``k0`` to ``k_final`` by ``step``, then ``n_final``
+    iterations at ``k_final``; the returned maps cover every vertex. :func:`polish_bijective`
+    continues on every vertex.
 
     Args:
         C_ts: ``(k0, k0)`` initial map.
@@ -140,37 +192,50 @@ def bijective_zoomout(
         target: target spectrum.
         k_final: final basis size (default all available).
         step: basis increment per iteration.
-        n_final: iterations at ``k_final``.
+        n_final: iterations at ``k_final`` on the subsets, landing on every vertex.
         target_subset: optional target vertices used inside the iterations.
         source_subset: optional source vertices used inside the iterations.
+        sample_to_sample: with both subsets, the growth phase matches samples to the other
+            side's samples only (a third of the nearest-neighbour work at 1000 of 3000).
     """
     k_avail = min(source.evecs.shape[1], target.evecs.shape[1])
     k_final = k_avail if k_final is None else min(k_final, k_avail)
     C = C_ts
-    ks = _schedule(C.shape[1], k_final, step) + [k_final] * n_final
-    ts, ss = target_subset, source_subset
+    growth = _schedule(C.shape[1], k_final, step) if C.shape[1] < k_final else []
+    all_t, all_s = _sampled(target, None), _sampled(source, None)
+    sub_t, sub_s = _sampled(target, target_subset), _sampled(source, source_subset)
+    s2s = sample_to_sample and target_subset is not None and source_subset is not None
+    phases = [s2s] * len(growth) + [False] * n_final
+    ks = growth + [k_final] * n_final
+    first = bool(phases) and phases[0]
+    t2s = _land(C.T, sub_t, sub_s if first else all_s)
+    s2t = _land(C, sub_s, sub_t if first else all_t)
+    for k, samples in zip(ks, phases, strict=True):
+        C = 0.5 * (_fit(sub_t, t2s, source.evecs, k) + _fit(sub_s, s2t, target.evecs, k).T)
+        t2s = _land(C.T, sub_t, sub_s if samples else all_s)
+        s2t = _land(C, sub_s, sub_t if samples else all_t)
+    if target_subset is not None or source_subset is not None:
+        t2s = _land(C.T, all_t, all_s)
+        s2t = _land(C, all_s, all_t)
+    return Refined(C, t2s, s2t)
 
-    def fit(t2s: np.ndarray, s2t: np.ndarray, k: int) -> np.ndarray:
-        if ts is None:
-            C_a = pointwise_to_fmap(t2s, source.evecs, target.evecs, target.mass, k, k)
-        else:
-            C_a = subset_pointwise_to_fmap(t2s, ts, source.evecs, target.evecs, target.mass, k, k)
-        if ss is None:
-            C_b = pointwise_to_fmap(s2t, target.evecs, source.evecs, source.mass, k, k)
-        else:
-            C_b = subset_pointwise_to_fmap(s2t, ss, target.evecs, source.evecs, source.mass, k, k)
-        return 0.5 * (C_a + C_b.T)
 
-    t2s = fmap_to_pointwise(C, source.evecs, target.evecs, target_subset=ts)
-    s2t = fmap_to_pointwise(C.T, target.evecs, source.evecs, target_subset=ss)
-    for k in ks:
-        C = fit(t2s, s2t, k)
-        t2s = fmap_to_pointwise(C, source.evecs, target.evecs, target_subset=ts)
-        s2t = fmap_to_pointwise(C.T, target.evecs, source.evecs, target_subset=ss)
-    if ts is not None:
-        t2s = fmap_to_pointwise(C, source.evecs, target.evecs)
-    if ss is not None:
-        s2t = fmap_to_pointwise(C.T, target.evecs, source.evecs)
+def polish_bijective(
+    refined: Refined, source: Spectrum, target: Spectrum, *, n_iter: int = 2
+) -> Refined:
+    """``n_iter`` bijective ZoomOut iterations at the map's size on every vertex of both shapes.
+
+    Subsampled iterations fit ``C`` on ~1000 vertices per side; only fits on every vertex let
+    the maps become exact where the shapes allow it (a re-ordered copy).
+    """
+    assert refined.source_to_target is not None
+    C, t2s, s2t = refined
+    k = C.shape[1]
+    all_t, all_s = _sampled(target, None), _sampled(source, None)
+    for _ in range(n_iter):
+        C = 0.5 * (_fit(all_t, t2s, source.evecs, k) + _fit(all_s, s2t, target.evecs, k).T)
+        t2s = _land(C.T, all_t, all_s)
+        s2t = _land(C, all_s, all_t)
     return Refined(C, t2s, s2t)
 
 
