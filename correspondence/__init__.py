@@ -34,6 +34,7 @@ from correspondence.metrics import (
 )
 from correspondence.pipeline import FMOptions
 from correspondence.result import Correspondence
+from correspondence.spectrum_cache import SpectrumCache, configure_spectrum_cache, spectrum_cache
 
 __all__ = [
     "MESH_FORMATS",
@@ -56,7 +57,9 @@ __all__ = [
     "MeshValidationError",
     "NonManifoldMeshError",
     "Spectrum",
+    "SpectrumCache",
     "bijectivity",
+    "configure_spectrum_cache",
     "cotangent_stiffness",
     "coverage",
     "geodesic_error",
@@ -66,6 +69,7 @@ __all__ = [
     "mesh_spectrum",
     "read_map",
     "region_iou",
+    "spectrum_cache",
     "validate_mesh",
     "wks",
 ]

@@ -16,6 +16,7 @@ from correspondence._blas import single_thread_blas
 from correspondence.eigensolvers import smallest_eigenpairs
 from correspondence.errors import DegenerateMeshError, InvalidOptionError
 from correspondence.mesh import Mesh
+from correspondence.spectrum_cache import intrinsic_key, spectrum_cache
 from correspondence.validation import _edge_face_counts
 
 __all__ = [
@@ -210,6 +211,7 @@ def mesh_spectrum(
     mass_kind: str = "voronoi",
     robust: bool | None = None,
     solver: str = "lanczos",
+    cache: bool = True,
 ) -> Spectrum:
     """Spectrum of ``mesh`` scaled to unit area, cached in ``mesh.cache``.
 
@@ -220,6 +222,9 @@ def mesh_spectrum(
         robust: force (True) or forbid (False) the tufted Laplacian; None picks it for
             non-manifold meshes only.
         solver: eigensolver, see :func:`~correspondence.eigensolvers.smallest_eigenpairs`.
+        cache: also look the surface up in, and store it into, the process's spectrum cache
+            (:mod:`correspondence.spectrum_cache`, keyed by intrinsic geometry), so a moved or
+            re-loaded copy of the same surface is not solved again.
 
     Returns:
         A :class:`Spectrum` whose mass sums to 1; a cached spectrum with at least ``k`` pairs is
@@ -237,10 +242,21 @@ def mesh_spectrum(
         )
     if surface is not mesh:
         spec = _lift_spectrum(
-            mesh_spectrum(surface, k, mass_kind=mass_kind, robust=robust, solver=solver), mesh
+            mesh_spectrum(
+                surface, k, mass_kind=mass_kind, robust=robust, solver=solver, cache=cache
+            ),
+            mesh,
         )
         mesh.cache[key] = spec
         return spec
+    shared = spectrum_cache() if cache else None
+    digest = intrinsic_key(mesh, mass_kind, bool(robust), solver) if shared is not None else ""
+    found = shared.get(digest, k) if shared is not None else None
+    if found is not None:
+        mesh.cache[key] = found
+        return Spectrum(
+            found.evals[:k], found.evecs[:, :k], found.mass, found.stiffness, found.robust
+        )
     area = mesh.area
     if robust:
         W, mass = robust_operators(mesh.vertices, mesh.faces)
@@ -250,4 +266,6 @@ def mesh_spectrum(
         mass = lumped_mass(mesh.vertices, mesh.faces, mass_kind) / area
     spec = compute_spectrum(W, mass, k, robust=bool(robust), solver=solver)
     mesh.cache[key] = spec
+    if shared is not None:
+        shared.put(digest, spec)
     return spec

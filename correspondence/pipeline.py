@@ -108,6 +108,9 @@ class FMOptions:
     eigensolver: str = "lanczos"
     """One of :data:`~correspondence.eigensolvers.EIGENSOLVERS` (block Lanczos measured ~1.7x
     faster than ARPACK at the same accuracy, ``docs/decisions.md``)."""
+    cache_spectra: bool = True
+    """Share spectra through the process's :mod:`~correspondence.spectrum_cache` (a source
+    matched to many targets is solved once); False solves both every time (benchmarks)."""
     max_iter: int = 150
     """L-BFGS-B iteration cap, at least :data:`MIN_MAX_ITER`."""
     upright: float = 0.0
@@ -329,7 +332,9 @@ def match_fm(source: Mesh, target: Mesh, opts: FMOptions) -> Correspondence:
     """Functional-map correspondence; see :class:`FMOptions` for the knobs."""
     timer = Timer()
     ls, lt = _check_landmarks(opts, source, target)
-    spectrum = dict(mass_kind=opts.mass, robust=opts.robust, solver=opts.eigensolver)
+    spectrum = dict(
+        mass_kind=opts.mass, robust=opts.robust, solver=opts.eigensolver, cache=opts.cache_spectra
+    )
     src = mesh_spectrum(source, opts.n_eig, **spectrum)
     timer.lap("spectrum_source")
     tgt = mesh_spectrum(target, opts.n_eig, **spectrum)

@@ -1,0 +1,109 @@
+"""Eigensolvers agree with ARPACK at tol=0, and the spectrum cache keys on intrinsic geometry."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg as sla
+
+import correspondence as cr
+from correspondence.eigensolvers import EIGENSOLVERS, smallest_eigenpairs
+from correspondence.laplacian import cotangent_stiffness, lumped_mass
+from correspondence.spectrum_cache import SpectrumCache, intrinsic_key
+from fmgrasp_env.assets import dataset
+
+
+@pytest.fixture(scope="module")
+def operators() -> tuple[sp.csr_matrix, np.ndarray]:
+    m = dataset.load_object("cable", 3).mesh.welded
+    W = cotangent_stiffness(m.vertices, m.faces)
+    return W, lumped_mass(m.vertices, m.faces, "barycentric") / m.area
+
+
+@pytest.fixture(scope="module")
+def reference(operators) -> np.ndarray:
+    W, mass = operators
+    evals = sla.eigsh(W, k=100, M=sp.diags(mass).tocsc(), sigma=-1e-2, which="LM", tol=0)[0]
+    return np.sort(evals)
+
+
+@pytest.mark.parametrize("solver", EIGENSOLVERS)
+def test_eigenvalues_match_arpack_to_1e_6(operators, reference, solver):
+    W, mass = operators
+    evals, evecs = smallest_eigenpairs(W, mass, 100, solver=solver)
+    assert evals[0] == pytest.approx(0.0, abs=1e-8)
+    np.testing.assert_allclose(evals[1:], reference[1:], rtol=1e-6)
+    gram = evecs.T @ (mass[:, None] * evecs)
+    np.testing.assert_allclose(gram, np.eye(100), atol=1e-8)
+
+
+def test_shift_below_weyl_estimate_falls_back(operators, reference, monkeypatch):
+    """A surface whose spectrum runs far below Weyl's estimate still gets its lowest pairs."""
+    import correspondence.eigensolvers as es
+
+    W, mass = operators
+    too_high = float(reference[99]) * 3.0
+    monkeypatch.setattr(es, "_shifts", lambda k, area: [too_high, -1e-2 * area])
+    evals, _ = smallest_eigenpairs(W, mass, 100)
+    np.testing.assert_allclose(evals[1:], reference[1:], rtol=1e-6)
+
+
+def test_unknown_eigensolver_is_an_option_error(operators):
+    W, mass = operators
+    with pytest.raises(cr.InvalidOptionError, match="lanczos"):
+        smallest_eigenpairs(W, mass, 10, solver="lobpcg")
+    with pytest.raises(cr.InvalidOptionError, match="eigensolver"):
+        cr.FMOptions(eigensolver="dense")
+
+
+def _turned(mesh: cr.Mesh, scale: float) -> cr.Mesh:
+    c, s = np.cos(0.7), np.sin(0.7)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return cr.Mesh(scale * mesh.vertices @ R.T + [0.3, -0.2, 0.1], mesh.faces, validate=False)
+
+
+def test_moved_copy_hits_the_cache_and_another_shape_misses():
+    cr.configure_spectrum_cache(maxsize=4)
+    loaded = dataset.load_object("pliers", 0).mesh
+    pliers = cr.Mesh(loaded.vertices, loaded.faces, validate=False)  # nothing cached on it yet
+    first = cr.mesh_spectrum(pliers, 30, mass_kind="barycentric")
+    moved = cr.mesh_spectrum(_turned(pliers, 2.0), 20, mass_kind="barycentric")
+    cache = cr.spectrum_cache()
+    assert (cache.hits, cache.misses) == (1, 1)
+    assert np.array_equal(moved.evecs, first.evecs[:, :20])  # the same entry, truncated
+    bent = dataset.load_object("pliers", 2).mesh
+    cr.mesh_spectrum(
+        cr.Mesh(bent.vertices, bent.faces, validate=False), 20, mass_kind="barycentric"
+    )
+    assert cache.misses == 2
+    # More pairs than cached is a miss, and options are part of the key.
+    cr.mesh_spectrum(_turned(pliers, 1.0), 40, mass_kind="barycentric")
+    cr.mesh_spectrum(_turned(pliers, 1.0), 20, mass_kind="voronoi")
+    assert cache.misses == 4
+    cr.configure_spectrum_cache()
+
+
+def test_cache_is_bounded_and_survives_on_disk(tmp_path):
+    cache = SpectrumCache(maxsize=1, directory=tmp_path)
+    meshes = [dataset.load_object("pliers", c).mesh for c in (0, 1)]
+    specs = [cr.mesh_spectrum(m, 12, cache=False) for m in meshes]
+    keys = [intrinsic_key(m, "x") for m in meshes]
+    for key, spec in zip(keys, specs, strict=True):
+        cache.put(key, spec)
+    assert len(cache) == 1 and len(list(tmp_path.glob("*.npz"))) == 2
+    fresh = SpectrumCache(maxsize=2, directory=tmp_path)
+    back = fresh.get(keys[0], 12)
+    assert back is not None and np.array_equal(back.evecs, specs[0].evecs)
+    assert (back.stiffness != specs[0].stiffness).nnz == 0
+    (tmp_path / f"{keys[1]}.npz").write_bytes(b"not a zip file")
+    assert fresh.get(keys[1], 12) is None  # damaged file: a miss, not an error
+    with pytest.raises(cr.InvalidOptionError):
+        SpectrumCache(maxsize=0)
+
+
+def test_benchmark_timing_can_bypass_the_cache():
+    cr.configure_spectrum_cache()
+    loaded = dataset.load_object("pliers", 0).mesh
+    cr.mesh_spectrum(cr.Mesh(loaded.vertices, loaded.faces, validate=False), 10, cache=False)
+    assert len(cr.spectrum_cache()) == 0
