@@ -38,7 +38,7 @@ from correspondence.pointwise import fmap_to_pointwise, voxel_sample
 from correspondence.refine import (
     REFINEMENTS,
     Refined,
-    bijective_zoomout,
+    grow_bijective,
     invert_nearest,
     polish_bijective,
     spectral_icp,
@@ -129,7 +129,8 @@ class FMOptions:
     lowered the worst shuffled error 0.044 → 0.009 (``docs/decisions.md``)."""
     n_full: int = 2
     """Bijective ZoomOut iterations at ``n_eig`` functions on every vertex of both shapes, run on
-    the chosen start only (the maps can then become exact on a re-ordered copy)."""
+    the chosen start only (the maps can then become exact on a re-ordered copy); 0 keeps the
+    subsampled map's nearest neighbours."""
     n_subsample: int = 1000
     """Target vertices (farthest-point sample) used inside ZoomOut iterations and for ranking
     symmetry candidates; 0 uses all of them."""
@@ -244,11 +245,13 @@ def _refine(
     k_final: int,
     sub: np.ndarray | None,
     src_sub: np.ndarray | None,
-) -> Refined:
+) -> Refined | np.ndarray:
+    """One start's refined map; the bijective refinement returns only its ``C`` (the maps on
+    every vertex are made for the chosen start alone, by :func:`_finish`)."""
     if opts.refine == "zoomout":
         return zoomout(C, src, tgt, k_final=k_final, step=opts.zoomout_step, target_subset=sub)
     if opts.refine == "bijective":
-        return bijective_zoomout(
+        return grow_bijective(
             C,
             src,
             tgt,
@@ -261,6 +264,18 @@ def _refine(
     if opts.refine == "icp":
         return spectral_icp(C, src, tgt)
     return Refined(C, fmap_to_pointwise(C, src.evecs, tgt.evecs), None)
+
+
+def _finish(
+    refined: Refined | np.ndarray, src: Spectrum, tgt: Spectrum, opts: FMOptions
+) -> Refined:
+    if isinstance(refined, Refined):
+        return refined
+    return polish_bijective(refined, src, tgt, n_iter=opts.n_full)
+
+
+def _map_of(refined: Refined | np.ndarray) -> np.ndarray:
+    return refined.C_ts if isinstance(refined, Refined) else refined
 
 
 def _check_landmarks(
@@ -388,7 +403,7 @@ def match_fm(source: Mesh, target: Mesh, opts: FMOptions) -> Correspondence:
         # Pick the start on its probed map and refine only that one (half the refinement).
         info["start_scores"] = [score for score, _ in starts]
         choice = int(np.argmin(info["start_scores"]))
-        refined = _refine(starts[choice][1], src, tgt, opts, k_final, sub, src_sub)
+        chosen = _refine(starts[choice][1], src, tgt, opts, k_final, sub, src_sub)
         timer.lap("refine")
     else:
         results = []
@@ -396,15 +411,14 @@ def match_fm(source: Mesh, target: Mesh, opts: FMOptions) -> Correspondence:
             results.append(_refine(C, src, tgt, opts, k_final, sub, src_sub))
             timer.lap("refine")
         info["start_scores"] = [
-            laplacian_commutativity(r.C_ts, src.evals, tgt.evals) for r in results
+            laplacian_commutativity(_map_of(r), src.evals, tgt.evals) for r in results
         ]
         choice = int(np.argmin(info["start_scores"]))
-        refined = results[choice]
+        chosen = results[choice]
     info["start_choice"] = opts.starts[choice]
     timer.lap("select")
-    if opts.refine == "bijective" and opts.n_full > 0:
-        refined = polish_bijective(refined, src, tgt, n_iter=opts.n_full)
-        timer.lap("polish")
+    refined = _finish(chosen, src, tgt, opts)
+    timer.lap("polish")
     s2t = refined.source_to_target
     if s2t is None:
         s2t = invert_nearest(refined.target_to_source, src, tgt, refined.C_ts)

@@ -23,6 +23,7 @@ __all__ = [
     "REFINEMENTS",
     "Refined",
     "bijective_zoomout",
+    "grow_bijective",
     "polish_bijective",
     "spectral_icp",
     "zoomout",
@@ -198,6 +199,35 @@ def bijective_zoomout(
         sample_to_sample: with both subsets, the growth phase matches samples to the other
             side's samples only (a third of the nearest-neighbour work at 1000 of 3000).
     """
+    C = grow_bijective(
+        C_ts,
+        source,
+        target,
+        k_final=k_final,
+        step=step,
+        n_final=n_final,
+        target_subset=target_subset,
+        source_subset=source_subset,
+        sample_to_sample=sample_to_sample,
+    )
+    all_t, all_s = _sampled(target, None), _sampled(source, None)
+    return Refined(C, _land(C.T, all_t, all_s), _land(C, all_s, all_t))
+
+
+def grow_bijective(
+    C_ts: np.ndarray,
+    source: Spectrum,
+    target: Spectrum,
+    *,
+    k_final: int | None = None,
+    step: int = 5,
+    n_final: int = 2,
+    target_subset: np.ndarray | None = None,
+    source_subset: np.ndarray | None = None,
+    sample_to_sample: bool = False,
+) -> np.ndarray:
+    """The functional map of :func:`bijective_zoomout` without its final full-resolution maps
+    (for comparing starts before paying for those); same arguments."""
     k_avail = min(source.evecs.shape[1], target.evecs.shape[1])
     k_final = k_avail if k_final is None else min(k_final, k_avail)
     C = C_ts
@@ -214,24 +244,22 @@ def bijective_zoomout(
         C = 0.5 * (_fit(sub_t, t2s, source.evecs, k) + _fit(sub_s, s2t, target.evecs, k).T)
         t2s = _land(C.T, sub_t, sub_s if samples else all_s)
         s2t = _land(C, sub_s, sub_t if samples else all_t)
-    if target_subset is not None or source_subset is not None:
-        t2s = _land(C.T, all_t, all_s)
-        s2t = _land(C, all_s, all_t)
-    return Refined(C, t2s, s2t)
+    return C
 
 
 def polish_bijective(
-    refined: Refined, source: Spectrum, target: Spectrum, *, n_iter: int = 2
+    C_ts: np.ndarray, source: Spectrum, target: Spectrum, *, n_iter: int = 2
 ) -> Refined:
-    """``n_iter`` bijective ZoomOut iterations at the map's size on every vertex of both shapes.
+    """Maps of ``C_ts`` on every vertex, then ``n_iter`` bijective ZoomOut iterations at its size
+    on every vertex of both shapes.
 
     Subsampled iterations fit ``C`` on ~1000 vertices per side; only fits on every vertex let
     the maps become exact where the shapes allow it (a re-ordered copy).
     """
-    assert refined.source_to_target is not None
-    C, t2s, s2t = refined
+    C = C_ts
     k = C.shape[1]
     all_t, all_s = _sampled(target, None), _sampled(source, None)
+    t2s, s2t = _land(C.T, all_t, all_s), _land(C, all_s, all_t)
     for _ in range(n_iter):
         C = 0.5 * (_fit(all_t, t2s, source.evecs, k) + _fit(all_s, s2t, target.evecs, k).T)
         t2s = _land(C.T, all_t, all_s)
