@@ -347,12 +347,20 @@ def match_fm(source: Mesh, target: Mesh, opts: FMOptions) -> Correspondence:
     """Functional-map correspondence; see :class:`FMOptions` for the knobs."""
     timer = Timer()
     ls, lt = _check_landmarks(opts, source, target)
-    spectrum = dict(
-        mass_kind=opts.mass, robust=opts.robust, solver=opts.eigensolver, cache=opts.cache_spectra
-    )
-    src = mesh_spectrum(source, opts.n_eig, **spectrum)
+
+    def spectrum(mesh: Mesh) -> Spectrum:
+        return mesh_spectrum(
+            mesh,
+            opts.n_eig,
+            mass_kind=opts.mass,
+            robust=opts.robust,
+            solver=opts.eigensolver,
+            cache=opts.cache_spectra,
+        )
+
+    src = spectrum(source)
     timer.lap("spectrum_source")
-    tgt = mesh_spectrum(target, opts.n_eig, **spectrum)
+    tgt = spectrum(target)
     timer.lap("spectrum_target")
     d_s = _descriptors(src, opts, ls)
     d_t = _descriptors(tgt, opts, lt)
