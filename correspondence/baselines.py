@@ -2,20 +2,30 @@
 
 * Non-rigid coherent point drift (Myronenko & Song 2010), our own vectorised numpy version on
   well-spread vertex samples, the displacement field then evaluated on every source vertex.
-* Rigid point-to-point ICP (Besl & McKay 1992) with open3d, initialised by aligning centroids.
+* Rigid point-to-point ICP (Besl & McKay 1992) with open3d.
 
-Both finish with 3D nearest neighbours in each direction.
+Both start from the aligned centroids (``init="centroid"``, the default) or from a coarse global
+alignment (``init="global"``: FPFH + RANSAC + point-to-plane ICP,
+:func:`~correspondence.global_registration.global_alignment`), the start a practitioner gives
+them when the target may be turned any way. Both finish with 3D nearest neighbours in each
+direction.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from correspondence.errors import InvalidOptionError
+from correspondence.global_registration import (
+    centroid_alignment,
+    check_init,
+    global_alignment,
+)
 from correspondence.mesh import Mesh
 from correspondence.pointwise import voxel_sample
 from correspondence.result import Correspondence, Timer
@@ -24,6 +34,7 @@ __all__ = [
     "CPDOptions",
     "CPDResult",
     "ICPOptions",
+    "Register",
     "cpd_nonrigid",
     "icp_rigid",
     "match_cpd",
@@ -49,12 +60,20 @@ class CPDOptions:
     """Points per set used for the registration (voxel sample); 0 uses all vertices."""
     rank: int = 60
     """Eigenpairs of the kernel ``G`` kept (low-rank fast CPD); 0 solves with the full ``G``."""
+    init: str = "centroid"
+    """Start: ``"centroid"`` (the sets' centroids and spreads matched by the normalisation) or
+    ``"global"`` (the source first rigidly aligned by FPFH + RANSAC + point-to-plane ICP)."""
+    init_voxel: float = 0.01
+    """Voxel edge of the global alignment, as a fraction of the source's bounding-box diagonal."""
+    init_seed: int = 0
+    """Seed of the global alignment's RANSAC."""
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.w < 1.0:
             raise InvalidOptionError(f"w must lie in [0, 1), got {self.w}")
         if self.beta <= 0 or self.lam <= 0:
             raise InvalidOptionError("beta and lam must be positive")
+        check_init(self.init, self.init_voxel)
 
 
 @dataclass(frozen=True)
@@ -65,6 +84,16 @@ class ICPOptions:
     """Largest matched distance as a fraction of the source bounding-box diagonal."""
     max_iter: int = 100
     """ICP iterations."""
+    init: str = "centroid"
+    """Start: ``"centroid"`` (centroids aligned) or ``"global"`` (FPFH + RANSAC +
+    point-to-plane ICP)."""
+    init_voxel: float = 0.01
+    """Voxel edge of the global alignment, as a fraction of the source's bounding-box diagonal."""
+    init_seed: int = 0
+    """Seed of the global alignment's RANSAC."""
+
+    def __post_init__(self) -> None:
+        check_init(self.init, self.init_voxel)
 
 
 class CPDResult(NamedTuple):
@@ -164,9 +193,60 @@ def _nearest_both(source_points: np.ndarray, target: Mesh) -> tuple[np.ndarray, 
     return np.asarray(t2s, dtype=np.int64), np.asarray(s2t, dtype=np.int64)
 
 
-def match_cpd(source: Mesh, target: Mesh, opts: CPDOptions) -> Correspondence:
-    """Correspondence from non-rigid CPD of the source vertices onto the target vertices."""
+#: What :func:`match_cpd` calls to register the samples: :func:`cpd_nonrigid`'s signature.
+Register = Callable[[np.ndarray, np.ndarray, CPDOptions], CPDResult]
+
+
+def _start(
+    source: Mesh, target: Mesh, init: str, voxel_fraction: float, seed: int
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """``T_target_source (4, 4)`` the registration starts from, and its diagnostics."""
+    if init == "centroid":
+        return centroid_alignment(source.vertices, target.vertices), {"init": init}
+    g = global_alignment(
+        source.vertices,
+        target.vertices,
+        source_normals=source.vertex_normals,
+        target_normals=target.vertex_normals,
+        voxel_fraction=voxel_fraction,
+        seed=seed,
+    )
+    info = {
+        "init": init,
+        "T_target_source_init": g.T_target_source,
+        "init_fitness": g.fitness,
+        "init_inlier_rmse": g.inlier_rmse,
+        "init_voxel": g.voxel_size,
+    }
+    return g.T_target_source, info
+
+
+def match_cpd(
+    source: Mesh, target: Mesh, opts: CPDOptions, *, register: Register = cpd_nonrigid
+) -> Correspondence:
+    """Correspondence from non-rigid CPD of the source vertices onto the target vertices.
+
+    With ``opts.init == "global"`` the source is first moved rigidly by
+    :func:`~correspondence.global_registration.global_alignment`; ``info`` then holds that
+    start (``T_target_source_init``, ``init_fitness``, ``init_inlier_rmse`` in m,
+    ``init_voxel`` in m). The samples are drawn from the source as given, so both starts
+    register the same source points.
+
+    Args:
+        source: the model mesh X.
+        target: the deformed mesh Y.
+        opts: the options.
+        register: the EM on the samples (default :func:`cpd_nonrigid`); another implementation
+            with its signature is run on exactly the same samples and finish
+            (``benchmarks/baselines.py`` runs pycpd so).
+    """
     timer = Timer()
+    points = source.vertices
+    info: dict[str, Any] = {"init": opts.init}
+    if opts.init != "centroid":
+        T, info = _start(source, target, opts.init, opts.init_voxel, opts.init_seed)
+        points = points @ T[:3, :3].T + T[:3, 3]
+        timer.lap("init")
     if 0 < opts.n_samples < source.n_vertices:
         s_ids = voxel_sample(source.vertices, opts.n_samples)
     else:
@@ -176,17 +256,17 @@ def match_cpd(source: Mesh, target: Mesh, opts: CPDOptions) -> Correspondence:
     else:
         t_ids = np.arange(target.n_vertices)
     timer.lap("sample")
-    reg = cpd_nonrigid(source.vertices[s_ids], target.vertices[t_ids], opts)
+    reg = register(points[s_ids], target.vertices[t_ids], opts)
     timer.lap("register")
     # Evaluate the displacement field v(y) = Σ_j G(y, y_j) W_j on every source vertex, in the
     # normalised frame used by the registration.
-    Ys = source.vertices[s_ids]
+    Ys = points[s_ids]
     my = Ys.mean(axis=0)
     sy = np.sqrt(np.mean(np.sum((Ys - my) ** 2, axis=1)))
     Xs = target.vertices[t_ids]
     mx = Xs.mean(axis=0)
     sx = np.sqrt(np.mean(np.sum((Xs - mx) ** 2, axis=1)))
-    Yall = (source.vertices - my) / sy
+    Yall = (points - my) / sy
     moved = np.empty_like(Yall)
     for start in range(0, len(Yall), 2048):
         block = Yall[start : start + 2048]
@@ -197,20 +277,29 @@ def match_cpd(source: Mesh, target: Mesh, opts: CPDOptions) -> Correspondence:
     timer.lap("deform")
     t2s, s2t = _nearest_both(moved, target)
     timer.lap("pointwise")
-    info = {"sigma2": reg.sigma2, "n_iter": reg.n_iter}
+    info.update(sigma2=reg.sigma2, n_iter=reg.n_iter)
     return Correspondence(t2s, s2t, None, timer.timings, info)
 
 
 def icp_rigid(
-    source_points: np.ndarray, target_points: np.ndarray, options: ICPOptions = ICPOptions()
+    source_points: np.ndarray,
+    target_points: np.ndarray,
+    options: ICPOptions = ICPOptions(),
+    T_init: np.ndarray | None = None,
 ) -> np.ndarray:
-    """``T_target_source (4, 4)`` from open3d point-to-point ICP, centroids aligned first."""
+    """``T_target_source (4, 4)`` from open3d point-to-point ICP.
+
+    Args:
+        source_points: ``(m, 3)`` metres.
+        target_points: ``(n, 3)`` metres.
+        options: the options (``options.init`` is :func:`match_icp`'s to act on).
+        T_init: ``(4, 4)`` start ``T_target_source``; None aligns the centroids.
+    """
     import open3d as o3d
 
     src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.array(source_points, dtype=float)))
     tgt = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.array(target_points, dtype=float)))
-    init = np.eye(4)
-    init[:3, 3] = np.mean(target_points, axis=0) - np.mean(source_points, axis=0)
+    init = centroid_alignment(source_points, target_points) if T_init is None else T_init
     diag = float(np.linalg.norm(np.ptp(source_points, axis=0)))
     reg = o3d.pipelines.registration.registration_icp(
         src,
@@ -224,11 +313,18 @@ def icp_rigid(
 
 
 def match_icp(source: Mesh, target: Mesh, opts: ICPOptions) -> Correspondence:
-    """Correspondence from rigid ICP of the source vertices onto the target vertices."""
+    """Correspondence from rigid ICP of the source vertices onto the target vertices.
+
+    ``info["T_target_source"]`` is the fit; with ``opts.init == "global"`` ``info`` also holds
+    its start (as :func:`match_cpd`'s).
+    """
     timer = Timer()
-    T = icp_rigid(source.vertices, target.vertices, opts)
+    T_init, info = _start(source, target, opts.init, opts.init_voxel, opts.init_seed)
+    if opts.init != "centroid":
+        timer.lap("init")
+    T = icp_rigid(source.vertices, target.vertices, opts, T_init)
     timer.lap("register")
     moved = source.vertices @ T[:3, :3].T + T[:3, 3]
     t2s, s2t = _nearest_both(moved, target)
     timer.lap("pointwise")
-    return Correspondence(t2s, s2t, None, timer.timings, {"T_target_source": T})
+    return Correspondence(t2s, s2t, None, timer.timings, {**info, "T_target_source": T})

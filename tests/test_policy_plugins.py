@@ -136,7 +136,8 @@ def test_an_entry_point_names_a_policy_and_provided_names_win(installed):
         check_policy_name("fm")  # once is enough
     assert type(make_policy("fm")) is FunctionalMapPolicy
     with pytest.raises(
-        PolicyNotFoundError, match=r"valid: fm, cpd, icp, oracle, mine, or an import path"
+        PolicyNotFoundError,
+        match=r"valid: fm, cpd, icp, oracle, cpd_global, icp_global, mine, or an import path",
     ):
         check_policy_name("theirs")
     with pytest.raises(PolicyNotFoundError, match="use its import path thirdparty_policy:MyPolicy"):
@@ -180,7 +181,11 @@ def test_the_cli_evaluates_third_party_policies_in_worker_processes(site, tmp_pa
 @pytest.mark.parametrize(
     ("policy", "message"),
     [
-        ("theirs", "unknown policy theirs; valid: fm, cpd, icp, oracle, mine, or an import path"),
+        (
+            "theirs",
+            "unknown policy theirs; valid: fm, cpd, icp, oracle, cpd_global, icp_global, mine, "
+            "or an import path",
+        ),
         ("no_such_module_xyz:MyPolicy", "no module named no_such_module_xyz"),
         ("broken_on_import:X", "No module named 'a_dependency_that_is_not_installed'"),
         ("thirdparty_policy:Missing", "has no attribute Missing; policy classes it defines: B"),
@@ -238,6 +243,6 @@ def test_the_cli_warns_on_one_line_when_a_provided_name_shadows_an_entry_point(s
         "fmgrasp: warning: the provided policy fm shadows the entry point fm = "
         "thirdparty_policy:MyPolicy (thirdparty-plugin 0.1); name that one by its import path "
         "thirdparty_policy:MyPolicy",
-        "fmgrasp: error: unknown policy theirs; valid: fm, cpd, icp, oracle, mine, "
-        "or an import path module:attr",
+        "fmgrasp: error: unknown policy theirs; valid: fm, cpd, icp, oracle, cpd_global, "
+        "icp_global, mine, or an import path module:attr",
     ]

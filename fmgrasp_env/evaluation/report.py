@@ -35,8 +35,9 @@ PAPER_TOTALS = {
     "icp": (31.25, 18.75, 12.5, 31.25),
 }
 
-#: The provided policies in the order every report and plot lists them.
-PROVIDED_POLICIES = ("fm", "cpd", "icp", "oracle")
+#: The provided policies in the order every report and plot lists them (the globally started
+#: baselines last, so the paper's four keep their colours).
+PROVIDED_POLICIES = ("fm", "cpd", "icp", "oracle", "cpd_global", "icp_global")
 
 #: The standard normal quantile of a two-sided 95 % interval.
 Z_95 = 1.959963984540054
@@ -235,7 +236,9 @@ def write_table(rows: Sequence[dict[str, str]], path: str | os.PathLike[str]) ->
 def summary(rows: Sequence[dict[str, str]]) -> str:
     """Totals per method, one line each, for the terminal: success in % [95 % interval]."""
     lines = []
-    for p in policy_order(rows):
+    order = policy_order(rows)
+    width = max([7, *(len(p) for p in order)])  # cpd_global, fm-ring_vote: one column still
+    for p in order:
         n = success_counts(rows, p)[0]
         tests = "  ".join(
             f"{t} {v:6.2f} [{lo:5.1f}, {hi:5.1f}]"
@@ -243,5 +246,5 @@ def summary(rows: Sequence[dict[str, str]]) -> str:
                 TESTS, success_rates(rows, p), success_intervals(rows, p), strict=True
             )
         )
-        lines.append(f"{p:7s} {n:4d} trials  {tests}")
+        lines.append(f"{p:{width}s} {n:4d} trials  {tests}")
     return "\n".join(lines)

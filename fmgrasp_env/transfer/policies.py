@@ -5,7 +5,11 @@ IK check, return a :class:`Grasp`. The provided ones differ only in the correspo
 the same transfer and re-planning (:func:`fmgrasp_env.transfer.algorithm.transfer_grasp`), as in the paper:
 
 - :class:`FunctionalMapPolicy` — ``correspondence.match(..., method="fm")``;
-- :class:`CPDPolicy`, :class:`ICPPolicy` — the paper's baselines;
+- :class:`CPDPolicy`, :class:`ICPPolicy` — the paper's baselines, started from the aligned
+  centroids;
+- :class:`CPDGlobalPolicy`, :class:`ICPGlobalPolicy` (``cpd_global``, ``icp_global``) — the same
+  baselines started from a global rigid alignment (FPFH + RANSAC + point-to-plane ICP,
+  ``init="global"``), as a practitioner runs them on a target at an unknown yaw;
 - :class:`OraclePolicy` — the ground-truth correspondence, the upper bound that separates
   correspondence errors from planning and physics errors.
 
@@ -40,10 +44,12 @@ from fmgrasp_env.transfer.replan import ReplanParams
 
 __all__ = [
     "POLICIES",
+    "CPDGlobalPolicy",
     "CPDPolicy",
     "CorrespondencePolicy",
     "FunctionalMapPolicy",
     "Grasp",
+    "ICPGlobalPolicy",
     "ICPPolicy",
     "OraclePolicy",
     "TransferPolicy",
@@ -217,6 +223,20 @@ class ICPPolicy(_MatchPolicy):
     method = "icp"
 
 
+class CPDGlobalPolicy(CPDPolicy):
+    """CPD started from a global rigid alignment (``init="global"``) instead of the centroids."""
+
+    name = "cpd_global"
+    default_options: ClassVar[Mapping[str, Any]] = MappingProxyType({"init": "global"})
+
+
+class ICPGlobalPolicy(ICPPolicy):
+    """ICP started from a global rigid alignment (``init="global"``) instead of the centroids."""
+
+    name = "icp_global"
+    default_options: ClassVar[Mapping[str, Any]] = MappingProxyType({"init": "global"})
+
+
 class OraclePolicy(CorrespondencePolicy):
     """Ground-truth correspondence: same transfer, perfect map (upper bound)."""
 
@@ -228,12 +248,15 @@ class OraclePolicy(CorrespondencePolicy):
         return task.ground_truth_source_to_target, {}
 
 
-#: Policy classes by name, for the CLI and ``make_policy``.
+#: Policy classes by name, for the CLI and ``make_policy``. Names hold no ``-``: it starts the
+#: transfer stages a name leaves out (:func:`split_policy_name`).
 POLICIES: dict[str, type[CorrespondencePolicy]] = {
     "fm": FunctionalMapPolicy,
     "cpd": CPDPolicy,
     "icp": ICPPolicy,
     "oracle": OraclePolicy,
+    "cpd_global": CPDGlobalPolicy,
+    "icp_global": ICPGlobalPolicy,
 }
 
 
@@ -315,8 +338,8 @@ def _make_user_policy(name: str, **kwargs: Any) -> TransferPolicy:
 def make_policy(name: str, **kwargs: Any) -> TransferPolicy:
     """A policy by name: a provided one, an installed entry point or an import path.
 
-    - A provided name (``fm``, ``cpd``, ``icp``, ``oracle``) makes that class with ``kwargs``.
-      Provided names win over entry points of the same name.
+    - A provided name (``fm``, ``cpd``, ``icp``, ``oracle``, ``cpd_global``, ``icp_global``)
+      makes that class with ``kwargs``. Provided names win over entry points of the same name.
     - The name of an entry point in the ``fmgrasp.policies`` group, or an import path
       ``module:attr`` (the module is also searched for in the current directory), names a
       class implementing :class:`TransferPolicy` or a factory returning one. It is called with
