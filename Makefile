@@ -3,6 +3,7 @@ SHELL := /bin/bash
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.fmgrasp-installed
+BENCH_STAMP := $(VENV)/.fmgrasp-bench-installed
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
@@ -12,8 +13,13 @@ $(STAMP): pyproject.toml scripts/system_deps.sh
 	bash scripts/system_deps.sh
 	test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e ".[dev,bench,ray]"
+	$(PY) -m pip install -q -e ".[dev,ray]"
 	touch $(STAMP)
+
+# The peers of the benchmarks (pyFM, geomfum with torch, pycpd): only `make bench` needs them.
+$(BENCH_STAMP): $(STAMP)
+	$(PY) -m pip install -q -e ".[bench]"
+	touch $(BENCH_STAMP)
 
 setup: $(STAMP)
 
@@ -39,7 +45,7 @@ test-slow: setup
 wheel-check: setup
 	bash scripts/wheel_check.sh $(PY)
 
-bench: setup
+bench: $(BENCH_STAMP)
 	$(PY) benchmarks/correspondence.py
 	$(PY) benchmarks/simulation.py
 
