@@ -27,7 +27,7 @@ def _dataset_build(args: argparse.Namespace) -> int:
     from fmgrasp_env.evaluation.outputs import writable_dir
 
     if args.families:
-        _check_choices("family", args.families, dataset.FAMILIES)
+        _check_choices("family", args.families, _all_families())
     if args.out is not None:
         writable_dir(args.out, "--out")
 
@@ -44,19 +44,43 @@ def _dataset_build(args: argparse.Namespace) -> int:
     return 0
 
 
-def _dataset_rows() -> list[list[Any]]:
+def _all_families() -> tuple[str, ...]:
+    """The development families, then the validation families."""
+    from fmgrasp_env.assets import dataset
+
+    return dataset.FAMILIES + dataset.VALIDATION_FAMILIES
+
+
+def _dataset_rows(families: Sequence[str] | None = None) -> list[list[Any]]:
     """Every shipped configuration, families as rows (the contact sheet's layout)."""
     from fmgrasp_env.assets import dataset
 
-    return [[dataset.load_object(f, k) for k in dataset.CONFIGS] for f in dataset.FAMILIES]
+    names = dataset.FAMILIES if families is None else families
+    return [[dataset.load_object(f, k) for k in dataset.CONFIGS] for f in names]
+
+
+def _default_part_only(obj: Any) -> Any:
+    """``obj`` with two labels for the picture: its default part (1) and everything else (0)."""
+    from dataclasses import replace
+
+    inside = obj.labels == obj.part_names.index(obj.default_region)
+    return replace(
+        obj,
+        labels=inside.astype(obj.labels.dtype),
+        part_names=("other parts", f"{obj.default_region} (default)"),
+    )
 
 
 def _dataset_show(args: argparse.Namespace) -> int:
     from fmgrasp_env.evaluation import visuals as viz
     from fmgrasp_env.evaluation.outputs import writable_file
 
+    if args.families:
+        _check_choices("family", args.families, _all_families())
     out = writable_file(args.out, "--out", IMAGE_SUFFIXES)
-    rows = _dataset_rows()
+    rows = _dataset_rows(args.families)
+    if args.default_part:
+        rows = [[_default_part_only(obj) for obj in row] for row in rows]
     viz.render_contact_sheet(rows, out)
     print(f"contact sheet: {out}")
     return 0
@@ -66,8 +90,10 @@ def _dataset_check(args: argparse.Namespace) -> int:
     from fmgrasp_env.assets import dataset
     from fmgrasp_env.sim.settle import settle_on_plane
 
+    if args.families:
+        _check_choices("family", args.families, _all_families())
     bad = 0
-    for name in dataset.FAMILIES:
+    for name in args.families or dataset.FAMILIES:
         for k in dataset.CONFIGS:
             obj = dataset.load_object(name, k)
             line = (
@@ -333,15 +359,29 @@ def _parser() -> argparse.ArgumentParser:
     dsub = ds.add_subparsers(dest="action", required=True)
     b = dsub.add_parser("build", help="regenerate meshes, labels and collision hulls")
     b.add_argument("--seed", type=int, default=0, help="0 reproduces the shipped assets")
-    b.add_argument("--families", nargs="+", metavar="NAME", help="default: all four")
+    b.add_argument(
+        "--families",
+        nargs="+",
+        metavar="NAME",
+        help="default: the four development families; validation: crab, starfish, tongs, hose",
+    )
     b.add_argument("--out", type=Path, default=None, help="default: the installed models/objects")
     b.add_argument("--no-hulls", action="store_true", help="skip CoACD (keeps existing hulls)")
     b.set_defaults(func=_dataset_build)
     s = dsub.add_parser("show", help="write the contact sheet PNG")
     s.add_argument("--out", default="results/dataset.png")
+    s.add_argument(
+        "--families", nargs="+", metavar="NAME", help="default: the four development families"
+    )
+    s.add_argument(
+        "--default-part", action="store_true", help="colour only each family's default part"
+    )
     s.set_defaults(func=_dataset_show)
     c = dsub.add_parser("check", help="load every configuration; --physics drops each on a plane")
     c.add_argument("--physics", action="store_true")
+    c.add_argument(
+        "--families", nargs="+", metavar="NAME", help="default: the four development families"
+    )
     c.set_defaults(func=_dataset_check)
 
     m = sub.add_parser("mesh", help="load and validate a mesh file (OBJ/PLY/OFF/STL)")

@@ -1,4 +1,8 @@
-"""The deformable-object dataset: four procedural families × five configurations, exact ground truth.
+"""The deformable-object dataset: procedural families × five configurations, exact ground truth.
+
+:data:`FAMILIES` are the four families the pipeline was developed and tuned on;
+:data:`VALIDATION_FAMILIES` are four more, held out from every tuning decision, each with a
+near-symmetry that intrinsic matching cannot resolve. Both load, build and simulate alike.
 
 Every configuration of a family is generated from one template surface (same vertices, same faces),
 so the ground-truth correspondence between any two configurations is the identity on vertex ids.
@@ -22,6 +26,7 @@ import numpy as np
 
 from correspondence import Mesh
 from fmgrasp_env.assets.families import FAMILY_TYPES, Family, Template
+from fmgrasp_env.assets.families.validation import VALIDATION_TYPES
 from fmgrasp_env.errors import DatasetError, UnknownObjectError
 from fmgrasp_env.paths import models_dir
 
@@ -29,6 +34,7 @@ __all__ = [
     "COACD_SETTINGS",
     "CONFIGS",
     "FAMILIES",
+    "VALIDATION_FAMILIES",
     "ObjectConfig",
     "build",
     "convex_decomposition",
@@ -40,7 +46,11 @@ __all__ = [
     "write_obj",
 ]
 
+#: The development families (trials and tuning).
 FAMILIES: tuple[str, ...] = tuple(FAMILY_TYPES)
+#: The held-out validation families, never used for tuning.
+VALIDATION_FAMILIES: tuple[str, ...] = tuple(VALIDATION_TYPES)
+_TYPES: dict[str, type[Family]] = {**FAMILY_TYPES, **VALIDATION_TYPES}
 CONFIGS: tuple[int, ...] = (0, 1, 2, 3, 4)
 
 #: CoACD settings for the families without their own decomposition (teddy, pliers). Threshold 0.05
@@ -66,7 +76,7 @@ class ObjectConfig:
     """One configuration of one object family.
 
     Attributes:
-        family: family name (one of :data:`FAMILIES`).
+        family: family name (one of :data:`FAMILIES` or :data:`VALIDATION_FAMILIES`).
         config: configuration index (0 = rest model C0), or -1 for a sampled configuration.
         mesh: the surface; vertex ``i`` is the same material point in every configuration.
         labels: ``(n,)`` part index of each vertex into ``part_names``.
@@ -111,9 +121,9 @@ class ObjectConfig:
 
 def family(name: str) -> Family:
     """The :class:`~fmgrasp_env.assets.families.Family` object of ``name``."""
-    if name not in FAMILY_TYPES:
-        raise UnknownObjectError(f"unknown object {name!r}; valid: {', '.join(FAMILIES)}")
-    return FAMILY_TYPES[name]()
+    if name not in _TYPES:
+        raise UnknownObjectError(f"unknown object {name!r}; valid: {', '.join(_TYPES)}")
+    return _TYPES[name]()
 
 
 def objects_dir() -> Path:
@@ -261,7 +271,8 @@ def build(
     """Regenerate the dataset deterministically and write it under ``out_dir``.
 
     Args:
-        families: which families to build.
+        families: which families to build (from :data:`FAMILIES` and
+            :data:`VALIDATION_FAMILIES`).
         seed: perturbs the named configurations slightly; 0 reproduces the shipped assets.
         out_dir: destination (default: the installed ``models/objects``).
         hulls: also compute the CoACD collision decompositions (about 15 s per mesh).
@@ -292,7 +303,8 @@ def _build_family(
     ``on_mesh`` is called after each configuration. Returns the metadata written.
     """
     fam = family(name)
-    rng = np.random.default_rng([seed, FAMILIES.index(name)])
+    # Validation families number on after the development ones, whose seeds stay as they were.
+    rng = np.random.default_rng([seed, list(_TYPES).index(name)])
     template = fam.build_template()
     fdir.mkdir(parents=True, exist_ok=True)
     rest = _config_vertices(fam, template, None)
