@@ -1,24 +1,32 @@
-"""Correspondence benchmark: our functional maps against pyFM, CPD and rigid ICP.
+"""Correspondence benchmark: our functional maps against pyFM, geomfum, CPD and rigid ICP.
 
-For every family and every pair C0 → C1..C4 of the dataset, the target is presented twice:
+Two sets of pairs, each target presented twice:
 
-* ``shuffled``: the deformed mesh with its vertices randomly permuted;
-* ``retri``: the deformed mesh re-triangulated (midpoint subdivision then quadric decimation
-  back to the original face count, open3d) and shuffled, so neither indices nor vertex
-  positions coincide with the source's.
+* ``heldout`` (the goals are measured here): C0 → C1..C4 of the four validation families
+  (``dataset.VALIDATION_FAMILIES``, never used to tune anything) and a 6890-vertex humanoid in
+  two poses (:mod:`benchmarks.shapes`);
+* ``dev``: C0 → C1..C4 of the dataset families, the pairs the library was tuned on.
+
+Presentations: ``shuffled`` (the deformed mesh with its vertices randomly permuted) and
+``retri`` (re-triangulated: midpoint subdivision, vertices slid within their faces, quadric
+decimation back to the original face count, then shuffled), so neither indices nor positions
+coincide with the source's.
 
 Ground truth for ``retri``: each new vertex is projected onto the deformed mesh (which shares
 the source's vertex order); its barycentric corners are source vertices. The geodesic error of
 a match is the barycentric blend of heat-method distances to those corners, divided by
 √(source area). The default region's IoU compares the transferred region with the target
-vertices whose nearest corner lies in the source region.
+vertices whose nearest corner lies in the source region (the humanoid has no region).
 
-Every match starts from fresh meshes, so both spectra are inside the measured wall time. pyFM
-(``pyfmaps``, the ``bench`` extra) runs its documented pipeline: WKS (subsample_step 2),
-K = 30, w_descr 1, w_lap 0.1, w_dcomm 1, w_orient 1, ZoomOut nit 16 step 5.
+Timing is fair: every method runs on one BLAS thread (``threadpoolctl``), starts from fresh
+meshes (both spectra inside the wall time; our spectrum cache is off), in the same process,
+pair by pair. ``fm`` is also timed with its source spectrum cached, as the grasp pipeline runs
+it. The report adds our per-stage profile, the eigensolver comparison and the peak RSS of one
+3000-vertex match in a fresh process. Peers (``bench`` extra) are set up in
+:mod:`benchmarks._peers`.
 
-Usage: ``python benchmarks/correspondence.py [--quick] [--methods fm,pyfm,cpd,icp]``.
-Writes ``benchmarks/results/correspondence.md``.
+Usage: ``python benchmarks/correspondence.py [--quick] [--sets heldout,dev]
+[--methods fm,pyfm,geomfum,cpd,icp]``. Writes ``benchmarks/results/correspondence.md``.
 """
 
 from __future__ import annotations
@@ -31,6 +39,7 @@ import time
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 # This file is itself named correspondence.py: drop its folder from the path so the import
 # below finds the package, not the script.
@@ -43,7 +52,8 @@ import correspondence as cr  # noqa: E402
 from fmgrasp_env.assets import dataset  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "correspondence.md"
-METHODS = ("fm", "fm-nosym", "pyfm", "cpd", "icp")
+METHODS = ("fm", "pyfm", "geomfum", "cpd", "icp")
+SETS = ("heldout", "dev")
 
 
 @dataclass
@@ -110,32 +120,12 @@ def retriangulated_case(deformed: cr.Mesh, region: np.ndarray, rng: np.random.Ge
     return Case(target, corners, weights, np.flatnonzero(in_region[nearest]))
 
 
-def run_pyfm(source: cr.Mesh, target: cr.Mesh) -> tuple[np.ndarray, float]:
-    """pyFM's documented pipeline; returns ``(target_to_source, seconds)``."""
-    from pyFM.functional import FunctionalMapping
-    from pyFM.mesh import TriMesh
-
-    t0 = time.perf_counter()
-    mesh1 = TriMesh(
-        np.array(source.vertices), np.array(source.faces), area_normalize=True, center=True
-    )
-    mesh2 = TriMesh(
-        np.array(target.vertices), np.array(target.faces), area_normalize=True, center=True
-    )
-    model = FunctionalMapping(mesh1, mesh2)
-    model.preprocess(descr_type="WKS", subsample_step=2, verbose=False)
-    model.fit(K=30, w_descr=1e0, w_lap=1e-1, w_dcomm=1e0, w_orient=1e0, verbose=False)
-    fm_zo = model.zoomout_refine(nit=16, step=5, verbose=False)
-    p2p_21 = model.get_p2p(fm_zo)
-    return np.asarray(p2p_21, dtype=np.int64), time.perf_counter() - t0
-
-
 def evaluate(
     oracle: cr.GeodesicOracle, case: Case, region: np.ndarray, t2s: np.ndarray, n_source: int
 ) -> tuple[float, float, float]:
     d = sum(case.weights[:, i] * oracle.pairwise(t2s, case.corners[:, i]) for i in range(3))
     geo = float(np.mean(d) / np.sqrt(oracle.mesh.area))
-    iou = cr.region_iou(t2s, region, case.true_region)
+    iou = cr.region_iou(t2s, region, case.true_region) if len(region) else float("nan")
     return geo, iou, cr.coverage(t2s, n_source)
 
 
@@ -144,126 +134,289 @@ def fresh(mesh: cr.Mesh) -> cr.Mesh:
     return cr.Mesh(mesh.vertices, mesh.faces, mesh.name, validate=False)
 
 
+def _sibling(name: str) -> Any:
+    """Import ``benchmarks/<name>.py`` (this folder is off ``sys.path``, see above)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name(f"{name}.py"))
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+@dataclass
+class Source:
+    """A pair's source with what every presentation of its targets reuses."""
+
+    family: str
+    mesh: cr.Mesh
+    oracle: cr.GeodesicOracle
+    region: np.ndarray
+
+
+def pair_sets(names: list[str], configs: tuple[int, ...]) -> list[tuple[str, Source, int, cr.Mesh]]:
+    """``(set, source, config, deformed target)`` for every pair of the chosen sets."""
+    out = []
+    for name in names:
+        families = dataset.VALIDATION_FAMILIES if name == "heldout" else dataset.FAMILIES
+        for fam in families:
+            obj0 = dataset.load_object(fam, 0)
+            src = Source(fam, obj0.mesh, cr.GeodesicOracle(obj0.mesh), obj0.region_vertices())
+            out += [(name, src, c, dataset.load_object(fam, c).mesh) for c in configs]
+        if name == "heldout":
+            rest, posed = _sibling("shapes").humanoid_pair(6890, seed=0)
+            src = Source("humanoid", rest, cr.GeodesicOracle(rest), np.zeros(0, dtype=np.int64))
+            out.append((name, src, 1, posed))
+    return out
+
+
+def run_method(method: str, src: cr.Mesh, tgt: cr.Mesh) -> tuple[np.ndarray, float, dict]:
+    """``(target_to_source, seconds, info)`` of one method on fresh meshes, one BLAS thread."""
+    from threadpoolctl import threadpool_limits
+
+    if method in ("pyfm", "geomfum"):
+        peers = sys.modules.get("_peers") or _sibling("_peers")
+        run = peers.run_pyfm if method == "pyfm" else peers.run_geomfum
+        t2s, seconds = run(src.vertices, src.faces, tgt.vertices, tgt.faces)
+        return np.asarray(t2s, dtype=np.int64), seconds, {}
+    opts = {"cache_spectra": False} if method == "fm" else {}
+    with threadpool_limits(1):
+        res = cr.match(src, tgt, method=method, **opts)
+    info = {**(res.info or {}), "timings": dict(res.timings)}
+    return res.target_to_source, res.timings["total"], info
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="C0→C2 and C0→C4 only")
     parser.add_argument("--methods", default=",".join(METHODS))
+    parser.add_argument("--sets", default=",".join(SETS))
     parser.add_argument("--variants", default="shuffled,retri")
     parser.add_argument("--out", default=str(RESULTS))
     args = parser.parse_args()
     methods = [m for m in args.methods.split(",") if m]
     variants = [v for v in args.variants.split(",") if v]
+    sets = [x for x in args.sets.split(",") if x]
     configs = (2, 4) if args.quick else (1, 2, 3, 4)
-    rows: list[dict] = []
-    jobs = [(fam, c, var) for fam in dataset.FAMILIES for c in configs for var in variants]
     rng = np.random.default_rng(0)
-    cache: dict[str, tuple] = {}
-    for fam, c, var in tqdm(jobs, desc="pairs"):
-        if fam not in cache:
-            obj0 = dataset.load_object(fam, 0)
-            cache[fam] = (obj0, cr.GeodesicOracle(obj0.mesh), obj0.region_vertices())
-        obj0, oracle, region = cache[fam]
-        deformed = dataset.load_object(fam, c).mesh
-        case = (shuffled_case if var == "shuffled" else retriangulated_case)(deformed, region, rng)
+    rows: list[dict] = []
+    jobs = [(*p, var) for p in pair_sets(sets, configs) for var in variants]
+    for set_name, source, c, deformed, var in tqdm(jobs, desc="pairs"):
+        make = shuffled_case if var == "shuffled" else retriangulated_case
+        case = make(deformed, source.region, rng)
         for method in methods:
-            if method == "fm-nosym" and var != "shuffled":
-                continue
-            src, tgt = fresh(obj0.mesh), fresh(case.target)
-            info: dict = {}
-            if method == "pyfm":
-                t2s, seconds = run_pyfm(src, tgt)
-            else:
-                opts = {"symmetry": "off"} if method == "fm-nosym" else {}
-                res = cr.match(src, tgt, method=method.split("-")[0], **opts)
-                t2s, seconds, info = res.target_to_source, res.timings["total"], res.info or {}
-            geo, iou, cov = evaluate(oracle, case, region, t2s, src.n_vertices)
-            rows.append(
-                dict(
-                    family=fam,
-                    config=c,
-                    variant=var,
-                    method=method,
-                    geo=geo,
-                    iou=iou,
-                    coverage=cov,
-                    seconds=seconds,
-                    n_target=tgt.n_vertices,
-                    sym=info.get("symmetry_choice", ""),
-                )
+            src, tgt = fresh(source.mesh), fresh(case.target)
+            t2s, seconds, info = run_method(method, src, tgt)
+            geo, iou, cov = evaluate(source.oracle, case, source.region, t2s, src.n_vertices)
+            row = dict(
+                set=set_name,
+                family=source.family,
+                config=c,
+                variant=var,
+                method=method,
+                geo=geo,
+                iou=iou,
+                coverage=cov,
+                seconds=seconds,
+                n_target=tgt.n_vertices,
+                sym=info.get("symmetry_choice", ""),
+                stages=info.get("timings", {}),
             )
-    write_report(rows, methods, variants, Path(args.out))
+            if method == "fm":
+                # The grasp pipeline's case: the source's spectrum is already known.
+                again = cr.match(src, fresh(case.target), method="fm", cache_spectra=False)
+                row["cached_seconds"] = again.timings["total"]
+            rows.append(row)
+    extra = {"eigensolvers": eigensolver_table(sets, configs), "rss": peak_rss()}
+    write_report(rows, methods, variants, sets, extra, Path(args.out))
+
+
+def eigensolver_table(sets: list[str], configs: tuple[int, ...]) -> list[dict]:
+    """Time of each eigensolver per source/target mesh of the first set, and its accuracy."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as sla
+    from threadpoolctl import threadpool_limits
+
+    from correspondence.eigensolvers import EIGENSOLVERS, smallest_eigenpairs
+    from correspondence.laplacian import cotangent_stiffness, lumped_mass
+
+    seen: dict[str, cr.Mesh] = {}
+    for _, source, c, deformed in pair_sets(sets[:1], configs):
+        seen.setdefault(f"{source.family} C0", source.mesh)
+        seen[f"{source.family} C{c}"] = deformed
+    out = []
+    for name, mesh in tqdm(seen.items(), desc="eigensolvers"):
+        surface = mesh.welded
+        W = cotangent_stiffness(surface.vertices, surface.faces)
+        mass = lumped_mass(surface.vertices, surface.faces, "barycentric") / surface.area
+        with threadpool_limits(1):
+            ref = sla.eigsh(W, k=100, M=sp.diags(mass).tocsc(), sigma=-1e-2, which="LM", tol=0)
+            ref_evals = np.sort(ref[0])[1:]
+            row: dict[str, Any] = {"mesh": name, "n": surface.n_vertices}
+            for solver in EIGENSOLVERS:
+                t0 = time.perf_counter()
+                evals, _ = smallest_eigenpairs(W, mass, 100, solver=solver)
+                row[f"{solver}_s"] = time.perf_counter() - t0
+                row[f"{solver}_err"] = float(np.max(np.abs(evals[1:] - ref_evals) / ref_evals))
+        out.append(row)
+    return out
+
+
+def peak_rss() -> dict[str, float]:
+    """Peak RSS (MB) of a fresh process: after imports, and after one 3000-vertex match."""
+    import json
+    import subprocess
+
+    code = (
+        "import json, resource, sys\n"
+        f"sys.path[:] = [p for p in sys.path if p not in ('', {str(Path(__file__).parent)!r})]\n"
+        "import numpy as np\n"
+        "import correspondence as cr\n"
+        "from fmgrasp_env.assets import dataset\n"
+        "a = dataset.load_object('teddy', 0).mesh; b = dataset.load_object('teddy', 2).mesh\n"
+        "before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024\n"
+        "cr.match(a, b, method='fm')\n"
+        "after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024\n"
+        "print(json.dumps({'imports_mb': before, 'match_mb': after}))\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return json.loads(res.stdout.strip().splitlines()[-1])
 
 
 def _median(rows: list[dict], key: str) -> float:
-    return float(np.median([r[key] for r in rows])) if rows else float("nan")
+    values = [r[key] for r in rows if key in r and np.isfinite(r[key])]
+    return float(np.median(values)) if values else float("nan")
 
 
-def write_report(rows: list[dict], methods: list[str], variants: list[str], out: Path) -> None:
-    by = defaultdict(list)
+def _ratio_line(by: dict, set_name: str, peer: str) -> str:
+    ours, theirs = by.get((set_name, "fm", "all"), []), by.get((set_name, peer, "all"), [])
+    if not ours or not theirs:
+        return ""
+    keyed = {(r["family"], r["config"], r["variant"]): r["seconds"] for r in theirs}
+    ratios = [
+        keyed[k] / r["seconds"]
+        for r in ours
+        if (k := (r["family"], r["config"], r["variant"])) in keyed
+    ]
+    return (
+        f"- fm against {peer} ({set_name}): median {_median(ours, 'seconds'):.2f} s against "
+        f"{_median(theirs, 'seconds'):.2f} s, ratio of medians "
+        f"{_median(theirs, 'seconds') / _median(ours, 'seconds'):.2f}x, median per-pair ratio "
+        f"{np.median(ratios):.2f}x (both on one BLAS thread, both spectra computed)."
+    )
+
+
+def write_report(
+    rows: list[dict],
+    methods: list[str],
+    variants: list[str],
+    sets: list[str],
+    extra: dict,
+    out: Path,
+) -> None:
+    by: dict[tuple, list[dict]] = defaultdict(list)
     for r in rows:
-        by[(r["method"], r["variant"])].append(r)
-        by[(r["method"], "all")].append(r)
+        for v in (r["variant"], "all"):
+            by[(r["set"], r["method"], v)].append(r)
     lines = [
         "# Correspondence benchmark",
         "",
         f"`python benchmarks/correspondence.py` on {platform.node()} "
         f"({os.cpu_count()} cores, {platform.processor() or platform.machine()}), "
-        f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}. Pairs C0→Ck of every family; "
-        "targets shuffled, or re-triangulated and shuffled. Geodesic error is the mean heat-method "
-        "distance to the true point / √area; IoU is the default region's; time is the wall time "
-        "of one match with both spectra computed (fresh meshes).",
+        f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}. Sets: "
+        + ", ".join(sets)
+        + ". Geodesic error: mean heat-method distance to the true point / √area. IoU: the "
+        "default region's. Time: wall time of one match, both spectra computed, one BLAS "
+        "thread for every method, same process (see the script's docstring).",
         "",
-        "## Medians",
-        "",
-        "| method | variant | geodesic error | max geodesic error | region IoU | min IoU | coverage | time (s) |",
-        "|---|---|---|---|---|---|---|---|",
     ]
-    for m in methods:
-        for v in [*variants, "all"]:
-            rs = by.get((m, v), [])
-            if not rs:
-                continue
+    for set_name in sets:
+        lines += [
+            f"## {set_name}: medians",
+            "",
+            "| method | variant | pairs | geodesic error | max geodesic error | region IoU | min IoU | time (s) |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for m in methods:
+            for v in [*variants, "all"]:
+                rs = by.get((set_name, m, v), [])
+                if rs:
+                    ious = [r["iou"] for r in rs if np.isfinite(r["iou"])]
+                    lines.append(
+                        f"| {m} | {v} | {len(rs)} | {_median(rs, 'geo'):.4f} | "
+                        f"{max(r['geo'] for r in rs):.4f} | {_median(rs, 'iou'):.3f} | "
+                        f"{min(ious) if ious else float('nan'):.3f} | {_median(rs, 'seconds'):.2f} |"
+                    )
+        lines.append("")
+        lines += [x for x in (_ratio_line(by, set_name, p) for p in ("pyfm", "geomfum")) if x]
+        fm_rows = by.get((set_name, "fm", "all"), [])
+        if fm_rows:
             lines.append(
-                f"| {m} | {v} | {_median(rs, 'geo'):.4f} | {max(r['geo'] for r in rs):.4f} | "
-                f"{_median(rs, 'iou'):.3f} | {min(r['iou'] for r in rs):.3f} | "
-                f"{_median(rs, 'coverage'):.3f} | {_median(rs, 'seconds'):.2f} |"
+                f"- fm with the source spectrum cached: median "
+                f"{_median(fm_rows, 'cached_seconds'):.2f} s per pair."
             )
-    if by.get(("fm", "all")) and by.get(("pyfm", "all")):
-        fm_t = _median(by[("fm", "all")], "seconds")
-        py_t = _median(by[("pyfm", "all")], "seconds")
-        pairs = {(r["family"], r["config"], r["variant"]): r for r in by[("pyfm", "all")]}
-        ratios = [
-            pairs[(r["family"], r["config"], r["variant"])]["seconds"] / r["seconds"]
-            for r in by[("fm", "all")]
-            if (r["family"], r["config"], r["variant"]) in pairs
+            big = [r for r in fm_rows if r["n_target"] > 5000]
+            if big:
+                lines.append(
+                    "- fm on the 6890-vertex humanoid: "
+                    + ", ".join(f"{r['variant']} {r['seconds']:.2f} s" for r in big)
+                    + "."
+                )
+            stages = sorted({k for r in fm_rows for k in r["stages"] if k != "total"})
+            lines += [
+                "",
+                f"### {set_name}: fm per-stage profile (median s; spectra are one mesh each)",
+                "",
+                "| " + " | ".join(stages) + " | total |",
+                "|" + "---|" * (len(stages) + 1),
+                "| "
+                + " | ".join(
+                    f"{np.median([r['stages'].get(k, 0.0) for r in fm_rows]):.3f}" for k in stages
+                )
+                + f" | {_median(fm_rows, 'seconds'):.3f} |",
+            ]
+        lines.append("")
+    eig = extra.get("eigensolvers", [])
+    if eig:
+        lines += [
+            "## Eigensolvers (100 pairs, one BLAS thread; error: max relative eigenvalue deviation "
+            "from a tol=0 ARPACK solve)",
+            "",
+            "| mesh | vertices | lanczos (s) | lanczos error | arpack (s) | arpack error |",
+            "|---|---|---|---|---|---|",
+        ]
+        lines += [
+            f"| {e['mesh']} | {e['n']} | {e['lanczos_s']:.3f} | {e['lanczos_err']:.1e} | "
+            f"{e['arpack_s']:.3f} | {e['arpack_err']:.1e} |"
+            for e in eig
         ]
         lines += [
             "",
-            f"Speed: fm median {fm_t:.2f} s per pair, pyFM {py_t:.2f} s: ratio of medians "
-            f"{py_t / fm_t:.1f}x, median per-pair ratio {np.median(ratios):.1f}x (same run).",
+            f"Median: lanczos {np.median([e['lanczos_s'] for e in eig]):.3f} s, arpack "
+            f"{np.median([e['arpack_s'] for e in eig]):.3f} s; worst error lanczos "
+            f"{max(e['lanczos_err'] for e in eig):.1e}, arpack {max(e['arpack_err'] for e in eig):.1e}.",
+            "",
         ]
-    fm_rows = by.get(("fm", "all"), [])
-    if fm_rows:
-        miss = [r for r in fm_rows if r["geo"] >= 0.02 or r["iou"] < 0.95]
-        lines += ["", "## Targets for fm (geodesic error < 0.02, IoU ≥ 0.95 on every pair)", ""]
-        if miss:
-            lines += [
-                f"- missed: {r['family']} C{r['config']} {r['variant']}: error {r['geo']:.4f}, "
-                f"IoU {r['iou']:.3f}"
-                for r in miss
-            ]
-        else:
-            lines.append("- met on every pair.")
+    rss = extra.get("rss")
+    if rss:
+        lines += [
+            f"Peak RSS of a fresh process matching one 3000-vertex pair: {rss['match_mb']:.0f} MB "
+            f"({rss['imports_mb']:.0f} MB after imports and loading the meshes).",
+            "",
+        ]
     lines += [
-        "",
         "## Every pair",
         "",
-        "| family | pair | variant | method | geodesic error | IoU | coverage | time (s) | symmetry candidate |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| set | family | pair | variant | method | geodesic error | IoU | coverage | time (s) | symmetry candidate |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for r in sorted(rows, key=lambda r: (r["family"], r["config"], r["variant"], r["method"])):
+    for r in sorted(
+        rows, key=lambda r: (r["set"], r["family"], r["config"], r["variant"], r["method"])
+    ):
         lines.append(
-            f"| {r['family']} | C0→C{r['config']} | {r['variant']} | {r['method']} | "
+            f"| {r['set']} | {r['family']} | C0→C{r['config']} | {r['variant']} | {r['method']} | "
             f"{r['geo']:.4f} | {r['iou']:.3f} | {r['coverage']:.3f} | {r['seconds']:.2f} | "
             f"{r['sym']} |"
         )
