@@ -140,9 +140,18 @@ def _regions(args: argparse.Namespace) -> int:
 
 def _evaluate(args: argparse.Namespace) -> int:
     from fmgrasp_env.assets import dataset
-    from fmgrasp_env.evaluation.runner import trial_specs
+    from fmgrasp_env.evaluation.runner import SPLITS, trial_specs
 
     policies = _policy_names(args)
+    if args.split is not None:
+        if args.objects is not None or args.seed is not None:
+            raise InvalidParameterError(
+                f"--split {args.split} fixes the objects and seeds; leave out --objects and --seed"
+            )
+        split = SPLITS[args.split]
+        args.objects, args.seed = list(split.families), split.base_seed
+    args.objects = args.objects or list(dataset.FAMILIES)
+    args.seed = 0 if args.seed is None else args.seed
     _check_objects(args.objects)
     _check_choices("config", args.configs, dataset.CONFIGS)
     _check_run_args(args)
@@ -206,7 +215,7 @@ def _check_run_args(args: argparse.Namespace) -> None:
 def _check_objects(objects) -> None:
     from fmgrasp_env.assets import dataset
 
-    _check_choices("object", objects, dataset.FAMILIES)
+    _check_choices("object", objects, (*dataset.FAMILIES, *dataset.VALIDATION_FAMILIES))
 
 
 def _run_and_report(args: argparse.Namespace, specs, *, sweep: bool) -> int:
@@ -235,6 +244,7 @@ def _run_and_report(args: argparse.Namespace, specs, *, sweep: bool) -> int:
             video_dir=args.video,
             video_failures=args.video_failures,
             command=args.command_line,
+            split=getattr(args, "split", None),
         )
         write_table(rows, out / "table.md")
         plots = write_plots(rows, out)
@@ -320,9 +330,11 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
-def _common_run_args(p: argparse.ArgumentParser, *, trials: int, out: str = "results") -> None:
+def _common_run_args(
+    p: argparse.ArgumentParser, *, trials: int, out: str = "results", seed: int | None = 0
+) -> None:
     p.add_argument("--trials", type=int, default=trials, help="seeds per target")
-    p.add_argument("--seed", type=int, default=0, help="first seed")
+    p.add_argument("--seed", type=int, default=seed, help="first seed (default 0)")
     p.add_argument("--jobs", type=int, default=1, help="worker processes")
     p.add_argument(
         "--ray", default=None, metavar="ADDRESS", help="run on Ray: auto, local or an address"
@@ -402,9 +414,16 @@ def _parser() -> argparse.ArgumentParser:
         "evaluate", help="the paper's experiment: policies x objects x configs x trials"
     )
     e.add_argument("--policies", nargs="+", default=["fm", "cpd", "icp", "oracle"])
-    e.add_argument("--objects", nargs="+", default=["cable", "teddy", "pipe", "pliers"])
+    e.add_argument(
+        "--split",
+        choices=["dev", "test", "validation"],
+        default=None,
+        help="dev: the dataset families at seeds 0-2 (tune here); test: the same at seeds "
+        "1000-1002; validation: the held-out families (crab, starfish, tongs, hose) at 0-2",
+    )
+    e.add_argument("--objects", nargs="+", default=None, help="default: cable teddy pipe pliers")
     e.add_argument("--configs", nargs="+", type=int, default=[1, 2, 3, 4])
-    _common_run_args(e, trials=3)
+    _common_run_args(e, trials=3, seed=None)
     e.add_argument(
         "--depth-noise", action="store_true", help="noisy wrist depth (reported separately)"
     )

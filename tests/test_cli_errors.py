@@ -100,6 +100,11 @@ def _cases(tmp: Path) -> dict[str, tuple[list[str], str, Path | None]]:
             "--ray 'my-cluster' is no address; valid: auto, local, HOST:PORT",
             fresh("r2"),
         ),
+        "--split with --objects": (
+            [*RUN, "--split", "test", "--out", str(fresh("s1"))],
+            "--split test fixes the objects and seeds; leave out --objects and --seed",
+            fresh("s1"),
+        ),
         "trials.csv with a foreign header": (
             [*RUN, "--out", str(foreign)],
             f"{foreign / 'trials.csv'} is no trials.csv: its header (line 1) lacks object, config",

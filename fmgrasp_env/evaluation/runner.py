@@ -44,7 +44,17 @@ from fmgrasp_env.evaluation.records import (
 )
 from fmgrasp_env.evaluation.trials_file import append_trials, repair_trials, write_trials
 
-__all__ = ["ENV_ID", "TrialSpec", "check_run", "run_group", "run_trials", "trial_specs"]
+__all__ = [
+    "ENV_ID",
+    "SPLITS",
+    "Split",
+    "TrialSpec",
+    "check_run",
+    "run_group",
+    "run_trials",
+    "split_trial_specs",
+    "trial_specs",
+]
 
 #: The environment every trial runs in.
 ENV_ID = "FMGrasp-v0"
@@ -116,6 +126,63 @@ def trial_specs(
                 for pol in policies:
                     specs.append(TrialSpec(obj, config, pol, base_seed + t, mag, depth_noise))
     return specs
+
+
+@dataclass(frozen=True)
+class Split:
+    """A named set of trials: which families, at which seeds, and what it is for."""
+
+    name: str
+    families: tuple[str, ...]
+    base_seed: int
+    purpose: str
+
+
+def _splits() -> dict[str, Split]:
+    from fmgrasp_env.assets import dataset
+
+    return {
+        "dev": Split("dev", dataset.FAMILIES, 0, "the dataset families at seeds 0-2: tune here"),
+        "test": Split(
+            "test", dataset.FAMILIES, 1000, "the same families at seeds 1000-1002: report only"
+        ),
+        "validation": Split(
+            "validation",
+            dataset.VALIDATION_FAMILIES,
+            0,
+            "families never used for tuning, at seeds 0-2: report only",
+        ),
+    }
+
+
+#: The evaluation splits by name (``fmgrasp evaluate --split``).
+SPLITS: dict[str, Split] = _splits()
+
+
+def _split_fields(split: str) -> dict[str, Any]:
+    s = SPLITS[split]
+    return {"families": list(s.families), "base_seed": s.base_seed}
+
+
+def split_trial_specs(
+    split: str,
+    policies: Sequence[str],
+    configs: Sequence[int] = (1, 2, 3, 4),
+    trials: int = 3,
+    *,
+    depth_noise: bool = False,
+) -> list[TrialSpec]:
+    """:func:`trial_specs` of a named split (:data:`SPLITS`): its families and first seed.
+
+    Raises:
+        InvalidParameterError: unknown split name.
+    """
+    if split not in SPLITS:
+        raise InvalidParameterError(f"unknown split {split!r}; valid: {', '.join(SPLITS)}")
+    s = SPLITS[split]
+    return trial_specs(
+        policies, s.families, configs, trials, base_seed=s.base_seed, depth_noise=depth_noise
+    )
 
 
 # -- one trial ------------------------------------------------------------------------------------
@@ -305,6 +372,7 @@ def run_trials(
     video_failures: bool = False,
     progress: bool = True,
     command: Sequence[str] | None = None,
+    split: str | None = None,
 ) -> list[dict[str, str]]:
     """Run the trials not yet in ``out_dir/trials.csv``, add them, return the rows of ``specs``.
 
@@ -325,6 +393,7 @@ def run_trials(
         video_failures: keep only the videos of trials that failed a test.
         progress: tqdm bar over trials.
         command: the command line for the lock and ``run.json`` (default ``sys.argv``).
+        split: the :data:`SPLITS` name the specs come from, recorded in ``run.json``.
 
     Returns:
         The rows of ``specs`` (others the file holds are left out), in file order.
@@ -364,6 +433,9 @@ def run_trials(
                 "jobs": jobs,
                 "ray": ray_address,
             },
+            split=None
+            if split is None
+            else {"name": split, "purpose": SPLITS[split].purpose, **_split_fields(split)},
         )
         write_run_json(out, record)
         finished = 0
