@@ -22,7 +22,6 @@ from correspondence.pointwise import (
 __all__ = [
     "REFINEMENTS",
     "Refined",
-    "bijective_zoomout",
     "grow_bijective",
     "polish_bijective",
     "spectral_icp",
@@ -162,58 +161,6 @@ def _land(C_from: np.ndarray, queries: _Sampled, database: _Sampled) -> np.ndarr
     return database.rows[idx]
 
 
-def bijective_zoomout(
-    C_ts: np.ndarray,
-    source: Spectrum,
-    target: Spectrum,
-    *,
-    k_final: int | None = None,
-    step: int = 5,
-    n_final: int = 2,
-    target_subset: np.ndarray | None = None,
-    source_subset: np.ndarray | None = None,
-    sample_to_sample: bool = False,
-) -> Refined:
-    """ZoomOut in both directions with a shared, averaged functional map (BCICP spirit).
-
-    Each iteration recovers ``target_to_source`` from ``C_ts`` and ``source_to_target`` from
-    ``C_st = C_tsᵀ`` (area-preserving maps are orthonormal), then sets ``C_ts`` to the mean of the
-    map induced by the first and the transpose of the map induced by the second. Maps that are
-    not bijective induce different ``C`` in the two directions, so their average is pulled
-    toward a bijection; on tubes this also stops the cross-section from twisting along the
-    length, which one-directional ZoomOut does not (measured on the cable: 0.026 → 0.003).
-
-    Two phases on the subsets: growth from ``k0`` to ``k_final`` by ``step``, then ``n_final``
-    iterations at ``k_final``; the returned maps cover every vertex. :func:`polish_bijective`
-    continues on every vertex.
-
-    Args:
-        C_ts: ``(k0, k0)`` initial map.
-        source: source spectrum.
-        target: target spectrum.
-        k_final: final basis size (default all available).
-        step: basis increment per iteration.
-        n_final: iterations at ``k_final`` on the subsets, landing on every vertex.
-        target_subset: optional target vertices used inside the iterations.
-        source_subset: optional source vertices used inside the iterations.
-        sample_to_sample: with both subsets, the growth phase matches samples to the other
-            side's samples only (a third of the nearest-neighbour work at 1000 of 3000).
-    """
-    C = grow_bijective(
-        C_ts,
-        source,
-        target,
-        k_final=k_final,
-        step=step,
-        n_final=n_final,
-        target_subset=target_subset,
-        source_subset=source_subset,
-        sample_to_sample=sample_to_sample,
-    )
-    all_t, all_s = _sampled(target, None), _sampled(source, None)
-    return Refined(C, _land(C.T, all_t, all_s), _land(C, all_s, all_t))
-
-
 def grow_bijective(
     C_ts: np.ndarray,
     source: Spectrum,
@@ -226,8 +173,34 @@ def grow_bijective(
     source_subset: np.ndarray | None = None,
     sample_to_sample: bool = False,
 ) -> np.ndarray:
-    """The functional map of :func:`bijective_zoomout` without its final full-resolution maps
-    (for comparing starts before paying for those); same arguments."""
+    """ZoomOut in both directions with a shared, averaged functional map (BCICP spirit).
+
+    Each iteration recovers ``target_to_source`` from ``C_ts`` and ``source_to_target`` from
+    ``C_st = C_tsᵀ`` (area-preserving maps are orthonormal), then sets ``C_ts`` to the mean of the
+    map induced by the first and the transpose of the map induced by the second. Maps that are
+    not bijective induce different ``C`` in the two directions, so their average is pulled
+    toward a bijection; on tubes this also stops the cross-section from twisting along the
+    length, which one-directional ZoomOut does not (measured on the cable: 0.026 → 0.003).
+
+    Two phases on the subsets: growth from ``k0`` to ``k_final`` by ``step``, then ``n_final``
+    iterations at ``k_final``. Returns only the functional map, so several starts can be
+    compared before paying for maps on every vertex; :func:`polish_bijective` makes those.
+
+    Args:
+        C_ts: ``(k0, k0)`` initial map.
+        source: source spectrum.
+        target: target spectrum.
+        k_final: final basis size (default all available).
+        step: basis increment per iteration.
+        n_final: iterations at ``k_final`` on the subsets, landing on every vertex.
+        target_subset: optional target vertices used inside the iterations.
+        source_subset: optional source vertices used inside the iterations.
+        sample_to_sample: with both subsets, the growth phase matches samples to the other
+            side's samples only (a third of the nearest-neighbour work at 1000 of 3000).
+
+    Returns:
+        ``C_ts (k_final, k_final)``.
+    """
     k_avail = min(source.evecs.shape[1], target.evecs.shape[1])
     k_final = k_avail if k_final is None else min(k_final, k_avail)
     C = C_ts

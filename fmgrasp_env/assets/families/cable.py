@@ -70,23 +70,7 @@ def _mesh() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     body = np.concatenate(ring)
     poles = np.array([[0.0, 0.0, b[0]], [LENGTH, 0.0, b[-1]]])
     vertices = np.concatenate([body, poles])
-    n_r, m = len(s), RING_POINTS
-    faces = []
-    for i in range(n_r - 1):
-        for j in range(m):
-            j1 = (j + 1) % m
-            v00, v01 = i * m + j, i * m + j1
-            v10, v11 = (i + 1) * m + j, (i + 1) * m + j1
-            if i % 2 == 0:  # ring i+1 is rotated by half a step forward
-                faces += [[v00, v01, v10], [v01, v11, v10]]
-            else:
-                faces += [[v00, v11, v10], [v00, v01, v11]]
-    front_pole, back_pole = n_r * m, n_r * m + 1
-    last = (n_r - 1) * m
-    for j in range(m):
-        j1 = (j + 1) % m
-        faces.append([front_pole, j1, j])
-        faces.append([back_pole, last + j, last + j1])
+    faces = rod.ring_tube_faces(len(s), RING_POINTS)
     faces_arr = np.asarray(faces, dtype=np.int64)
     # Orient outward: x runs along the cable and ring angle runs y -> z, so fix by volume sign.
     t = vertices[faces_arr]

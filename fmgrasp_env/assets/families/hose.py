@@ -100,22 +100,7 @@ def _mesh() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         )
     poles = np.array([[0.0, 0.0, heights[0]], [LENGTH, 0.0, heights[-1]]])
     vertices = np.concatenate([*rings, poles])
-    n_r, m = len(s), RING_POINTS
-    faces = []
-    for i in range(n_r - 1):
-        for j in range(m):
-            j1 = (j + 1) % m
-            v00, v01 = i * m + j, i * m + j1
-            v10, v11 = (i + 1) * m + j, (i + 1) * m + j1
-            if i % 2 == 0:  # ring i+1 is rotated by half a step forward
-                faces += [[v00, v01, v10], [v01, v11, v10]]
-            else:
-                faces += [[v00, v11, v10], [v00, v01, v11]]
-    front_pole, back_pole, last = n_r * m, n_r * m + 1, (n_r - 1) * m
-    for j in range(m):
-        j1 = (j + 1) % m
-        faces.append([front_pole, j1, j])
-        faces.append([back_pole, last + j, last + j1])
+    faces = rod.ring_tube_faces(len(s), RING_POINTS)
     faces_arr = np.asarray(faces, dtype=np.int64)
     t = vertices[faces_arr]
     if np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() < 0:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["bend", "centreline", "self_clearance"]
+__all__ = ["bend", "centreline", "ring_tube_faces", "self_clearance"]
 
 
 def centreline(kappa: np.ndarray, length: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -56,3 +56,28 @@ def self_clearance(kappa: np.ndarray, length: float, skip: float) -> float:
     d = np.linalg.norm(c[:, None] - c[None], axis=2)
     far = np.abs(s[:, None] - s[None]) > skip
     return float(d[far].min()) if far.any() else float("inf")
+
+
+def ring_tube_faces(n_rings: int, ring_points: int) -> list[list[int]]:
+    """CCW faces of a closed tube of ``n_rings`` rings of ``ring_points`` vertices (ring-major),
+    capped by two poles that follow the rings (ids ``n_rings * ring_points`` and ``+ 1``).
+
+    Odd rings are taken as rotated half a step forward, so the diagonals alternate.
+    """
+    m = ring_points
+    faces = []
+    for i in range(n_rings - 1):
+        for j in range(m):
+            j1 = (j + 1) % m
+            v00, v01 = i * m + j, i * m + j1
+            v10, v11 = (i + 1) * m + j, (i + 1) * m + j1
+            if i % 2 == 0:  # ring i+1 is rotated by half a step forward
+                faces += [[v00, v01, v10], [v01, v11, v10]]
+            else:
+                faces += [[v00, v11, v10], [v00, v01, v11]]
+    front_pole, back_pole, last = n_rings * m, n_rings * m + 1, (n_rings - 1) * m
+    for j in range(m):
+        j1 = (j + 1) % m
+        faces.append([front_pole, j1, j])
+        faces.append([back_pole, last + j, last + j1])
+    return faces
