@@ -265,21 +265,25 @@ def eigensolver_table(sets: list[str], configs: tuple[int, ...]) -> list[dict]:
 
 
 def peak_rss() -> dict[str, float]:
-    """Peak RSS (MB) of a fresh process: after imports, and after one 3000-vertex match."""
+    """Peak RSS (MB, ``VmHWM``) of a fresh process: after imports and loading two 3000-vertex
+    meshes, and after matching them. ``ru_maxrss`` would not do: a child inherits the parent's
+    high-water mark through ``fork``."""
     import json
     import subprocess
 
+    objects = Path(__file__).resolve().parents[1] / "models" / "objects" / "teddy"
     code = (
-        "import json, resource, sys\n"
+        "import json, sys\n"
         f"sys.path[:] = [p for p in sys.path if p not in ('', {str(Path(__file__).parent)!r})]\n"
-        "import numpy as np\n"
         "import correspondence as cr\n"
-        "from fmgrasp_env.assets import dataset\n"
-        "a = dataset.load_object('teddy', 0).mesh; b = dataset.load_object('teddy', 2).mesh\n"
-        "before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024\n"
+        "def hwm():\n"
+        "    for line in open('/proc/self/status'):\n"
+        "        if line.startswith('VmHWM:'):\n"
+        "            return int(line.split()[1]) / 1024\n"
+        f"a = cr.Mesh.load({str(objects / 'c0.obj')!r}); b = cr.Mesh.load({str(objects / 'c2.obj')!r})\n"
+        "before = hwm()\n"
         "cr.match(a, b, method='fm')\n"
-        "after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024\n"
-        "print(json.dumps({'imports_mb': before, 'match_mb': after}))\n"
+        "print(json.dumps({'imports_mb': before, 'match_mb': hwm()}))\n"
     )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     return json.loads(res.stdout.strip().splitlines()[-1])
