@@ -4,7 +4,9 @@
 --trials 1 --perception true`` (every column but wall-clock timings; each failed row's oracle
 is in the slice, so its cause is attributed as in the full run). They were recorded before the
 package was split into subpackages, and re-recorded once since, when the iiwa's link inertias
-were replaced by Drake's (slip moved by under 0.4 mm and 0.12°, no outcome changed). Running
+were replaced by Drake's (slip moved by under 0.4 mm and 0.12°, no outcome changed), and once
+when the correspondence library's refinement changed (issue #16: the fm row's diagnostics moved
+in the third digit, e.g. region residual 1.929 → 1.909 mm; no outcome changed). Running
 the same trials must give the same rows, to the digit: a change that moves any of them changes
 behaviour and must say so, re-recording the file with the reason in its commit.
 """
