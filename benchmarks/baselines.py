@@ -418,10 +418,7 @@ def write_report(
             f"{r['geo']:.4f} | {r['iou']:.3f} | {r['coverage']:.3f} | {r['seconds']:.2f} | "
             f"{r['n_iter']} | {fit} |"
         )
-    text = "\n".join(lines) + "\n"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text, encoding="utf-8")
-    print(text)
+    _pairs.publish(lines, out)
 
 
 if __name__ == "__main__":

@@ -424,6 +424,11 @@ def write_report(
             f"{r['geo']:.4f} | {r['iou']:.3f} | {r['coverage']:.3f} | {r['seconds']:.2f} | "
             f"{r['sym']} |"
         )
+    publish(lines, out)
+
+
+def publish(lines: list[str], out: Path) -> None:
+    """Write a report's Markdown lines to ``out`` and print them."""
     text = "\n".join(lines) + "\n"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text, encoding="utf-8")
