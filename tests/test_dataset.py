@@ -27,8 +27,8 @@ def objects():
     return {(f, k): load_object(f, k) for f, k in ALL}
 
 
-@pytest.mark.parametrize("name", ["cable", "pliers"])
-def test_regeneration_is_byte_identical(tmp_path, name):
+def regenerates_byte_identically(tmp_path, name: str) -> None:
+    """``dataset build`` of ``name`` (seed 0, no hulls) writes the shipped meshes and metadata."""
     dataset.build([name], seed=0, out_dir=tmp_path, hulls=False, progress=False)
     shipped = model_path("objects", name)
     for k in CONFIGS:
@@ -39,6 +39,11 @@ def test_regeneration_is_byte_identical(tmp_path, name):
         for key in ("hulls", "hull_method", "hull_excess"):
             c.pop(key, None)
     assert new == old
+
+
+@pytest.mark.parametrize("name", ["cable", "pliers"])
+def test_regeneration_is_byte_identical(tmp_path, name):
+    regenerates_byte_identically(tmp_path, name)
 
 
 @pytest.mark.slow

@@ -3,12 +3,12 @@ make them hard for intrinsic matching."""
 
 from __future__ import annotations
 
-import filecmp
 import json
 
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
+from test_dataset import regenerates_byte_identically
 
 from correspondence import Mesh
 from fmgrasp_env import CONFIGS, PG70, model_path
@@ -65,27 +65,14 @@ def test_seeded_builds_keep_the_development_seeds(tmp_path):
         assert not np.allclose(expected, [fam.config_params(k, None) for k in CONFIGS[1:]])
 
 
-def _regenerates_byte_identically(tmp_path, name: str) -> None:
-    dataset.build([name], seed=0, out_dir=tmp_path, hulls=False, progress=False)
-    shipped = model_path("objects", name)
-    for k in CONFIGS:
-        assert filecmp.cmp(tmp_path / name / f"c{k}.obj", shipped / f"c{k}.obj", shallow=False)
-    new = json.loads((tmp_path / name / "family.json").read_text())
-    old = json.loads((shipped / "family.json").read_text())
-    for c in old["configs"]:
-        for key in ("hulls", "hull_method", "hull_excess"):
-            c.pop(key, None)
-    assert new == old
-
-
 def test_hose_regeneration_is_byte_identical(tmp_path):
-    _regenerates_byte_identically(tmp_path, "hose")
+    regenerates_byte_identically(tmp_path, "hose")
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", SDF_FAMILIES)
 def test_regeneration_is_byte_identical_sdf_families(tmp_path, name):
-    _regenerates_byte_identically(tmp_path, name)
+    regenerates_byte_identically(tmp_path, name)
 
 
 @pytest.mark.parametrize("name", NAMES)
