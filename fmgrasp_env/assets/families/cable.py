@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from fmgrasp_env.assets.families import rod
-from fmgrasp_env.assets.families.base import Family, Template
+from fmgrasp_env.assets.families.base import Template
 
 __all__ = ["Cable"]
 
@@ -81,7 +81,7 @@ def _mesh() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return vertices, faces_arr, arc
 
 
-class Cable(Family):
+class Cable(rod.BentRod):
     """Power cable with a plug; parameters are the curvature at 8 control points of the cord."""
 
     name = "cable"
@@ -91,6 +91,10 @@ class Cable(Family):
     description = "0.70 m power cord, 9 mm, with a 26 x 18 x 42 mm moulded plug"
     n_ctrl = 8
     max_turning = 10.0  # rad, total absolute turning at magnitude 1 (the C4 coil)
+    length = LENGTH
+    n_kappa = N_KAPPA
+    clear_skip = 0.06  # m
+    clear_distance = 4 * CORD_RADIUS
 
     def build_template(self) -> Template:
         v, f, arc = _mesh()
@@ -107,55 +111,14 @@ class Cable(Family):
         k = k * ramp
         return np.clip(k, -1 / MIN_BEND_RADIUS, 1 / MIN_BEND_RADIUS)
 
-    def deform(self, template: Template, params: np.ndarray) -> np.ndarray:
-        return rod.bend(template.rig["arc"], template.rig["offsets"], self.kappa(params), LENGTH)
-
-    def _turning(self, params: np.ndarray) -> float:
-        k = self.kappa(params)
-        return float(np.abs(k).sum() * LENGTH / (N_KAPPA - 1))
-
-    def magnitude(self, params: np.ndarray) -> float:
-        return float(min(1.0, self._turning(params) / self.max_turning))
-
-    def config_params(self, config: int, rng: np.random.Generator | None) -> np.ndarray:
-        n = self.n_ctrl
-        u = np.linspace(0, 1, n)
-        designs = {
+    def designs(self, u: np.ndarray) -> dict[int, np.ndarray]:
+        n = len(u)
+        return {
             1: np.full(n, 2.6),  # gentle arc, about 95 degrees
             2: 7.0 * np.cos(np.pi * u * 1.15),  # S-curve
             3: np.full(n, 9.0),  # loop, about 320 degrees
             4: 1 / np.interp(u, [0, 1], [0.09, 0.04]),  # inward spiral coil, about 1.6 turns
         }
-        if config not in designs:
-            raise ValueError(f"config must be 1..4, got {config}")
-        jitter = 1.0 + 0.03 * rng.standard_normal(n) if rng is not None else 1.0
-        return designs[config] * jitter
-
-    def sample_params(self, magnitude: float, rng: np.random.Generator) -> np.ndarray:
-        target = magnitude * self.max_turning
-        for _ in range(200):
-            base = rng.choice([-1.0, 1.0]) * rng.uniform(0.3, 1.0)
-            wiggle = rng.standard_normal(self.n_ctrl) * rng.uniform(0.0, 1.0)
-            shape = base + wiggle
-            if target == 0:
-                return np.zeros(self.n_ctrl)
-            # Scale to the target turning (bisection; clipping makes it non-linear).
-            lo, hi = 0.0, 200.0
-            for _ in range(40):
-                mid = 0.5 * (lo + hi)
-                if self._turning(mid * shape) < target:
-                    lo = mid
-                else:
-                    hi = mid
-            params = hi * shape
-            if abs(self._turning(params) - target) < 0.02 * self.max_turning and self._clear(
-                params
-            ):
-                return params
-        raise RuntimeError(f"no self-avoiding cable shape found for magnitude {magnitude}")
-
-    def _clear(self, params: np.ndarray) -> bool:
-        return rod.self_clearance(self.kappa(params), LENGTH, skip=0.06) > 4 * CORD_RADIUS
 
     def collision_chunks(self, template: Template) -> np.ndarray:
         """Plug body, strain relief, then 15 mm sections of cord."""

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from fmgrasp_env.assets.families import rod
-from fmgrasp_env.assets.families.base import Family, Template
+from fmgrasp_env.assets.families.base import Template
 
 __all__ = ["Hose"]
 
@@ -108,7 +108,7 @@ def _mesh() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return vertices, faces_arr, np.clip(vertices[:, 0], 0.0, LENGTH)
 
 
-class Hose(Family):
+class Hose(rod.BentRod):
     """Garden hose; parameters are the curvature (1/m) at 8 control points along the hose."""
 
     name = "hose"
@@ -118,6 +118,10 @@ class Hose(Family):
     description = "0.62 m garden hose, 19 mm, two 46 mm fittings with 29 mm octagonal nuts"
     n_ctrl = 8
     max_turning = 5.0  # rad, total absolute turning at magnitude 1 (the C4 spiral)
+    length = LENGTH
+    n_kappa = N_KAPPA
+    clear_skip = 0.1  # m: parts more than 0.1 m apart along the hose stay a fitting apart
+    clear_distance = 2.2 * NUT_R
 
     def build_template(self) -> Template:
         v, f, arc = _mesh()
@@ -140,48 +144,14 @@ class Hose(Family):
         )
         return np.clip(k * ramp, -1 / MIN_BEND_RADIUS, 1 / MIN_BEND_RADIUS)
 
-    def deform(self, template: Template, params: np.ndarray) -> np.ndarray:
-        return rod.bend(template.rig["arc"], template.rig["offsets"], self.kappa(params), LENGTH)
-
-    def _turning(self, params: np.ndarray) -> float:
-        return float(np.abs(self.kappa(params)).sum() * LENGTH / (N_KAPPA - 1))
-
-    def magnitude(self, params: np.ndarray) -> float:
-        return float(min(1.0, self._turning(params) / self.max_turning))
-
-    def config_params(self, config: int, rng: np.random.Generator | None) -> np.ndarray:
-        n = self.n_ctrl
-        u = np.linspace(0, 1, n)
-        designs = {
+    def designs(self, u: np.ndarray) -> dict[int, np.ndarray]:
+        n = len(u)
+        return {
             1: np.full(n, 2.2),  # gentle arc, about 65 degrees
             2: 6.0 * np.cos(np.pi * u),  # S-curve
             3: 5.0 + 3.0 * u,  # U-turn tightening towards the male end
             4: 1 / np.interp(u, [0, 1], [0.14, 0.06]),  # inward spiral, about 290 degrees
         }
-        if config not in designs:
-            raise ValueError(f"config must be 1..4, got {config}")
-        jitter = 1.0 + 0.03 * rng.standard_normal(n) if rng is not None else 1.0
-        return designs[config] * jitter
-
-    def clear(self, params: np.ndarray) -> bool:
-        """Whether parts of the hose more than 0.1 m apart along it stay a fitting apart."""
-        return rod.self_clearance(self.kappa(params), LENGTH, skip=0.1) > 2.2 * NUT_R
-
-    def sample_params(self, magnitude: float, rng: np.random.Generator) -> np.ndarray:
-        target = magnitude * self.max_turning
-        if target == 0:
-            return np.zeros(self.n_ctrl)
-        for _ in range(200):
-            shape = rng.choice([-1.0, 1.0]) * rng.uniform(0.3, 1.0)
-            shape = shape + rng.standard_normal(self.n_ctrl) * rng.uniform(0.0, 1.0)
-            lo, hi = 0.0, 200.0  # bisection on the scale: clipping makes the turning non-linear
-            for _ in range(40):
-                mid = 0.5 * (lo + hi)
-                lo, hi = (mid, hi) if self._turning(mid * shape) < target else (lo, mid)
-            params = hi * shape
-            if abs(self._turning(params) - target) < 0.02 * self.max_turning and self.clear(params):
-                return params
-        raise RuntimeError(f"no self-avoiding hose shape found for magnitude {magnitude}")
 
     def collision_chunks(self, template: Template) -> np.ndarray:
         """Each fitting in three pieces (stub or front of the nut, nut, ferrule); 15 mm sections

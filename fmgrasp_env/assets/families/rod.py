@@ -9,9 +9,13 @@ rod radius to the bend radius.
 
 from __future__ import annotations
 
+from abc import abstractmethod
+
 import numpy as np
 
-__all__ = ["bend", "centreline", "ring_tube_faces", "self_clearance"]
+from fmgrasp_env.assets.families.base import Family, Template
+
+__all__ = ["BentRod", "bend", "centreline", "ring_tube_faces", "self_clearance"]
 
 
 def centreline(kappa: np.ndarray, length: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -81,3 +85,68 @@ def ring_tube_faces(n_rings: int, ring_points: int) -> list[list[int]]:
         faces.append([front_pole, j1, j])
         faces.append([back_pole, last + j, last + j1])
     return faces
+
+
+class BentRod(Family):
+    """A rod family bent along its centreline; parameters are the curvature (1/m) at
+    ``n_ctrl`` control points, and the magnitude is the total absolute turning over
+    ``max_turning``.
+
+    Subclasses set the rod's ``length`` (m), ``n_kappa`` (centreline samples),
+    ``clear_skip`` / ``clear_distance`` (m: parts further apart than ``clear_skip`` along the
+    rod must stay ``clear_distance`` apart) and implement :meth:`kappa` and :meth:`designs`.
+    The template's rig holds ``arc`` and ``offsets`` for :func:`bend`.
+    """
+
+    length: float
+    n_kappa: int
+    n_ctrl: int = 8
+    max_turning: float  # rad, total absolute turning at magnitude 1
+    clear_skip: float
+    clear_distance: float
+
+    @abstractmethod
+    def kappa(self, params: np.ndarray) -> np.ndarray:
+        """Curvature profile ``(n_kappa,)`` 1/m of the parameters."""
+
+    @abstractmethod
+    def designs(self, u: np.ndarray) -> dict[int, np.ndarray]:
+        """The named configurations' parameters at control positions ``u`` in [0, 1]."""
+
+    def deform(self, template: Template, params: np.ndarray) -> np.ndarray:
+        return bend(template.rig["arc"], template.rig["offsets"], self.kappa(params), self.length)
+
+    def _turning(self, params: np.ndarray) -> float:
+        return float(np.abs(self.kappa(params)).sum() * self.length / (self.n_kappa - 1))
+
+    def magnitude(self, params: np.ndarray) -> float:
+        return float(min(1.0, self._turning(params) / self.max_turning))
+
+    def config_params(self, config: int, rng: np.random.Generator | None) -> np.ndarray:
+        n = self.n_ctrl
+        designs = self.designs(np.linspace(0, 1, n))
+        if config not in designs:
+            raise ValueError(f"config must be 1..4, got {config}")
+        jitter = 1.0 + 0.03 * rng.standard_normal(n) if rng is not None else 1.0
+        return designs[config] * jitter
+
+    def clear(self, params: np.ndarray) -> bool:
+        """Whether the bent rod keeps clear of itself (see the class docstring)."""
+        clearance = self_clearance(self.kappa(params), self.length, skip=self.clear_skip)
+        return clearance > self.clear_distance
+
+    def sample_params(self, magnitude: float, rng: np.random.Generator) -> np.ndarray:
+        target = magnitude * self.max_turning
+        if target == 0:
+            return np.zeros(self.n_ctrl)
+        for _ in range(200):
+            shape = rng.choice([-1.0, 1.0]) * rng.uniform(0.3, 1.0)
+            shape = shape + rng.standard_normal(self.n_ctrl) * rng.uniform(0.0, 1.0)
+            lo, hi = 0.0, 200.0  # bisection on the scale: clipping makes the turning non-linear
+            for _ in range(40):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if self._turning(mid * shape) < target else (lo, mid)
+            params = hi * shape
+            if abs(self._turning(params) - target) < 0.02 * self.max_turning and self.clear(params):
+                return params
+        raise RuntimeError(f"no self-avoiding {self.name} shape found for magnitude {magnitude}")
