@@ -42,6 +42,8 @@ PARAMS = (
     ("left_claw_raise", "left_claw", "raise", 0.0, np.deg2rad(40)),
     *((f"{limb}_yaw", limb, "yaw", -np.deg2rad(12), np.deg2rad(12)) for limb in LIMBS[2:]),
 )
+_LO = np.array([p[3] for p in PARAMS])  # rad, lower end of each range
+_HI = np.array([p[4] for p in PARAMS])  # rad, upper end
 
 
 def _rim(angle: float, side: float, scale: float = 0.88) -> np.ndarray:
@@ -142,10 +144,7 @@ class Crab(Family):
         return skin.rotate_limbs(template.vertices, template.rig["weights"], piv, rotvecs)
 
     def magnitude(self, params: np.ndarray) -> float:
-        lo = np.array([p[3] for p in PARAMS])
-        hi = np.array([p[4] for p in PARAMS])
-        span = np.where(params >= 0, hi, -lo)
-        return float(min(1.0, np.max(np.abs(params) / np.maximum(span, 1e-9))))
+        return skin.ranged_magnitude(params, _LO, _HI)
 
     def config_params(self, config: int, rng: np.random.Generator | None) -> np.ndarray:
         # Fractions of each parameter's range (sign picks lo or hi): the two sides differ in every
@@ -158,16 +157,10 @@ class Crab(Family):
         }
         if config not in designs:
             raise ValueError(f"config must be 1..4, got {config}")
-        hi = np.array([p[4] for p in PARAMS])
-        lo = np.array([p[3] for p in PARAMS])
-        u = np.asarray(designs[config], dtype=float)
-        if rng is not None:
-            u = u + 0.02 * rng.standard_normal(len(u)) * (u != 0)
-        return np.where(u >= 0, u * hi, -u * lo)
+        return skin.from_range_fractions(np.asarray(designs[config]), _LO, _HI, rng)
 
     def sample_params(self, magnitude: float, rng: np.random.Generator) -> np.ndarray:
-        lo = np.array([p[3] for p in PARAMS])
-        hi = np.array([p[4] for p in PARAMS])
+        lo, hi = _LO, _HI
         u = rng.uniform(-1.0, 1.0, len(PARAMS))
         u[rng.integers(len(PARAMS))] = rng.choice([-1.0, 1.0])
         u = np.where(lo < 0, u, np.abs(u))  # the raises only go up

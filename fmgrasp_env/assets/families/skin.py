@@ -58,6 +58,24 @@ def rotate_limbs(
     return out
 
 
+def ranged_magnitude(params: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
+    """Largest fraction of its range any parameter reaches (``hi`` above 0, ``-lo`` below), in
+    [0, 1]."""
+    span = np.where(params >= 0, hi, -lo)
+    return float(min(1.0, np.max(np.abs(params) / np.maximum(span, 1e-9))))
+
+
+def from_range_fractions(
+    fractions: np.ndarray, lo: np.ndarray, hi: np.ndarray, rng: np.random.Generator | None
+) -> np.ndarray:
+    """Parameters from fractions of their ranges (the sign picks ``hi`` or ``lo``), each nonzero
+    fraction jittered by 2 % when ``rng`` is given (``dataset build --seed``)."""
+    u = np.asarray(fractions, dtype=float)
+    if rng is not None:
+        u = u + 0.02 * rng.standard_normal(len(u)) * (u != 0)
+    return np.where(u >= 0, u * hi, -u * lo)
+
+
 def bend_in_plane(
     vertices: np.ndarray,
     root: np.ndarray,

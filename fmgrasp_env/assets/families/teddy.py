@@ -11,7 +11,8 @@ from __future__ import annotations
 import numpy as np
 
 from fmgrasp_env.assets import sdf
-from fmgrasp_env.assets.families.base import Family, Template, rotation_axis_angle
+from fmgrasp_env.assets.families import skin
+from fmgrasp_env.assets.families.base import Family, Template
 
 __all__ = ["Teddy"]
 
@@ -36,6 +37,8 @@ PARAMS = (
     ("right_leg_spread", "right_leg", (0.0, 0.0, -1.0), -np.deg2rad(10), np.deg2rad(25)),
     ("left_leg_spread", "left_leg", (0.0, 0.0, 1.0), -np.deg2rad(10), np.deg2rad(25)),
 )
+_LO = np.array([p[3] for p in PARAMS])  # rad, lower end of each range
+_HI = np.array([p[4] for p in PARAMS])  # rad, upper end
 
 
 def _parts() -> dict[str, sdf.SDF]:
@@ -99,33 +102,18 @@ class Teddy(Family):
         return Template(v, faces, labels, PARTS, {"weights": weights})
 
     def deform(self, template: Template, params: np.ndarray) -> np.ndarray:
-        v = template.vertices
-        w = template.rig["weights"]
-        out = v.copy()
         # Each bone adds the displacement of its weight-scaled rotation, so vertices between
         # two bones (torso between arm and leg) move smoothly with both.
-        for j, b in enumerate(BONES):
-            rotvec = np.zeros(3)
-            for (_, pb, axis, _, _), a in zip(PARAMS, params, strict=True):
-                if pb == b:
-                    rotvec += a * np.asarray(axis)
-            sel = w[:, j] > 1e-4
-            if not rotvec.any() or not sel.any():
-                continue
-            R = rotation_axis_angle(w[sel, j : j + 1] * rotvec[None])
-            moved = np.einsum("nij,nj->ni", R, v[sel] - PIVOTS[b]) + PIVOTS[b]
-            out[sel] += moved - v[sel]
-        return out
+        rotvecs = np.zeros((len(BONES), 3))
+        for (_, bone, axis, _, _), a in zip(PARAMS, params, strict=True):
+            rotvecs[BONES.index(bone)] += a * np.asarray(axis)
+        pivots = np.array([PIVOTS[b] for b in BONES])
+        return skin.rotate_limbs(template.vertices, template.rig["weights"], pivots, rotvecs)
 
     def magnitude(self, params: np.ndarray) -> float:
-        lo = np.array([p[3] for p in PARAMS])
-        hi = np.array([p[4] for p in PARAMS])
-        span = np.where(params >= 0, hi, -lo)
-        return float(min(1.0, np.max(np.abs(params) / np.maximum(span, 1e-9))))
+        return skin.ranged_magnitude(params, _LO, _HI)
 
     def config_params(self, config: int, rng: np.random.Generator | None) -> np.ndarray:
-        hi = np.array([p[4] for p in PARAMS])
-        lo = np.array([p[3] for p in PARAMS])
         designs = {
             1: [0.25, 0.0, 0.0, 0.1, 0.2, 0.0, 0.0, 0.0],  # right arm out a little, head turned
             2: [0.5, 0.3, 0.2, 0.0, -0.3, 0.2, 0.3, 0.0],
@@ -134,14 +122,10 @@ class Teddy(Family):
         }
         if config not in designs:
             raise ValueError(f"config must be 1..4, got {config}")
-        u = np.asarray(designs[config])
-        if rng is not None:
-            u = u + 0.02 * rng.standard_normal(len(u)) * (u != 0)
-        return np.where(u >= 0, u * hi, -u * lo)
+        return skin.from_range_fractions(np.asarray(designs[config]), _LO, _HI, rng)
 
     def sample_params(self, magnitude: float, rng: np.random.Generator) -> np.ndarray:
-        lo = np.array([p[3] for p in PARAMS])
-        hi = np.array([p[4] for p in PARAMS])
+        lo, hi = _LO, _HI
         u = rng.uniform(0.0, 1.0, len(PARAMS))
         u[rng.integers(len(PARAMS))] = 1.0
         sign = np.where(lo < 0, rng.choice([-1.0, 1.0], len(PARAMS)), 1.0)
