@@ -166,6 +166,53 @@ def _evaluate(args: argparse.Namespace) -> int:
     return _run_and_report(args, specs, sweep=False)
 
 
+def _ablate(args: argparse.Namespace) -> int:
+    import time
+
+    from fmgrasp_env.evaluation.ablation import ablation_variants, write_ablation
+    from fmgrasp_env.evaluation.outputs import writable_dir
+    from fmgrasp_env.evaluation.runner import check_run, run_trials, split_trial_specs
+
+    _check_run_args(args)
+    base = args.policy + "".join(f"-{s}" for s in args.disable_stage or ())
+    variants = ablation_variants(base, args.stages)
+    policies = [*variants, *(["oracle"] if args.policy != "oracle" else [])]
+    if args.video is not None:
+        writable_dir(args.video, "--video")
+    specs = {
+        split: split_trial_specs(split, policies, trials=args.trials, depth_noise=args.depth_noise)
+        for split in args.splits
+    }
+    for split_specs in specs.values():  # every mistake before anything runs
+        check_run(
+            split_specs, jobs=args.jobs, perception=args.perception, ray_address=args.ray,
+            source=args.source,
+        )  # fmt: skip
+    out = writable_dir(args.out, "--out")
+    t0 = time.perf_counter()
+    rows = {}
+    for split, split_specs in specs.items():
+        print(f"{split}: {len(split_specs)} trials ({len(variants)} variants and the oracle)")
+        rows[split] = run_trials(
+            split_specs,
+            out / split,
+            jobs=args.jobs,
+            ray_address=args.ray,
+            perception=args.perception,
+            source=args.source,
+            video_dir=args.video,
+            video_failures=args.video_failures,
+            command=args.command_line,
+            split=split,
+        )
+    csv_path, md_path = write_ablation(rows, variants, out)
+    print(md_path.read_text(encoding="utf-8"))
+    print(
+        f"{sum(map(len, specs.values()))} trials in {time.perf_counter() - t0:.0f} s -> {csv_path}, {md_path}"
+    )
+    return 0
+
+
 def _sweep(args: argparse.Namespace) -> int:
     from fmgrasp_env.evaluation.runner import trial_specs
 
@@ -228,7 +275,10 @@ def _run_and_report(args: argparse.Namespace, specs, *, sweep: bool) -> int:
     from fmgrasp_env.evaluation.runner import check_run, run_trials
 
     # Every mistake before anything is written or run.
-    check_run(specs, jobs=args.jobs, perception=args.perception, ray_address=args.ray)
+    check_run(
+        specs, jobs=args.jobs, perception=args.perception, ray_address=args.ray,
+        source=args.source,
+    )  # fmt: skip
     out = writable_dir(args.out, "--out")
     if args.video is not None:
         writable_dir(args.video, "--video")
@@ -245,6 +295,7 @@ def _run_and_report(args: argparse.Namespace, specs, *, sweep: bool) -> int:
             video_failures=args.video_failures,
             command=args.command_line,
             split=getattr(args, "split", None),
+            source=args.source,
         )
         write_table(rows, out / "table.md")
         plots = write_plots(rows, out)
@@ -346,6 +397,12 @@ def _common_run_args(
     )
     p.add_argument("--perception", default="reconstruct", choices=["reconstruct", "true"])
     p.add_argument(
+        "--source",
+        default="reconstruct",
+        choices=["reconstruct", "model"],
+        help="grasp model on the model object's wrist-camera scan (the paper's) or its exact mesh",
+    )
+    p.add_argument(
         "--disable-stage",
         nargs="+",
         metavar="STAGE",
@@ -428,6 +485,24 @@ def _parser() -> argparse.ArgumentParser:
         "--depth-noise", action="store_true", help="noisy wrist depth (reported separately)"
     )
     e.set_defaults(func=_evaluate)
+
+    a = sub.add_parser(
+        "ablate", help="the FM transfer with each stage left out, on the test and validation splits"
+    )
+    a.add_argument("--policy", default="fm", help="the full policy (default fm)")
+    a.add_argument(
+        "--stages",
+        nargs="+",
+        default=None,
+        metavar="STAGE",
+        help="stages to leave out one at a time (default: every stage the policy has)",
+    )
+    a.add_argument(
+        "--splits", nargs="+", choices=["dev", "test", "validation"], default=["test", "validation"]
+    )
+    _common_run_args(a, trials=3, out="results/ablation")
+    a.add_argument("--depth-noise", action="store_true", help="noisy wrist depth")
+    a.set_defaults(func=_ablate)
 
     w = sub.add_parser(
         "sweep", help="success against deformation magnitude (sampled configurations)"

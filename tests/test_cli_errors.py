@@ -130,6 +130,16 @@ def _cases(tmp: Path) -> dict[str, tuple[list[str], str, Path | None]]:
             "trial pliers C1 oracle seed 0 is asked for twice",
             fresh("d"),
         ),
+        "ablate unknown stage": (
+            ["ablate", "--stages", "ringvote", "--out", str(fresh("a1"))],
+            "unknown transfer stage 'ringvote'; valid: slender_roll",
+            fresh("a1"),
+        ),
+        "ablate unknown source": (
+            ["ablate", "--source", "scan", "--out", str(fresh("a2"))],
+            "argument --source: invalid choice: 'scan'",
+            fresh("a2"),
+        ),
         "--trials not a number": (
             [*RUN, "--trials", "three", "--out", str(fresh("tx"))],
             "evaluate: argument --trials: invalid int value: 'three'",

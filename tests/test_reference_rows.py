@@ -1,12 +1,14 @@
 """A slice of the reference evaluation, row for row: refactors must not change results.
 
 ``tests/data/reference_rows.csv`` holds six rows of ``fmgrasp evaluate --policies fm oracle cpd
---trials 1 --perception true`` (every column but wall-clock timings; each failed row's oracle
+--trials 1 --perception true --source model`` (every column but wall-clock timings; each failed row's oracle
 is in the slice, so its cause is attributed as in the full run). They were recorded before the
 package was split into subpackages, and re-recorded once since, when the iiwa's link inertias
 were replaced by Drake's (slip moved by under 0.4 mm and 0.12°, no outcome changed), and once
 when the correspondence library's refinement changed (issue #16: the fm row's diagnostics moved
-in the third digit, e.g. region residual 1.929 → 1.909 mm; no outcome changed). Running
+in the third digit, e.g. region residual 1.929 → 1.909 mm; no outcome changed). They hold the
+exact-mesh source (``source="model"``), which the perceived source's arrival left unchanged to
+the digit. Running
 the same trials must give the same rows, to the digit: a change that moves any of them changes
 behaviour and must say so, re-recording the file with the reason in its commit.
 """
@@ -37,7 +39,7 @@ def rows(tmp_path_factory):
     ref = _reference()
     specs = [TrialSpec(r["object"], int(r["config"]), r["policy"], int(r["seed"])) for r in ref]
     out = tmp_path_factory.mktemp("reference")
-    got = run_trials(specs, out, perception="true", progress=False)
+    got = run_trials(specs, out, perception="true", source="model", progress=False)
     return ref, {_key(r): r for r in got}
 
 

@@ -9,16 +9,23 @@ vertex at the same material point; without it the part test and the oracle are u
 Input is checked when it is loaded: meshes are in metres, and one whose bounding-box diagonal is
 outside :data:`SIZE_RANGE` (a mesh in millimetres, a unit cube scaled by mistake) is refused
 rather than simulated; the ground-truth file is read by :func:`correspondence.read_map`
-(exactly one source index per target vertex, per line). The hull files live in a
+(exactly one source index per target vertex, per line), the optional part-label file of the
+source by :func:`read_part_labels`. The grasp model is built on the source's wrist-camera scan
+(``source="reconstruct"``, the source rested and decomposed into hulls like the target, then
+captured as in :mod:`~fmgrasp_env.perception.model_scan`) or on its exact mesh
+(``source="model"``). The hull files live in a
 :class:`~fmgrasp_env.envs.scratch.ScratchDir` that :meth:`CustomObject.close` removes (they
 are rewritten from memory if the object is used again).
 """
 
 from __future__ import annotations
 
+import json
 import os
 from dataclasses import replace
+from pathlib import Path
 from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -29,8 +36,9 @@ from fmgrasp_env.caching import LRUCache, array_digest
 from fmgrasp_env.envs.scratch import ScratchDir
 from fmgrasp_env.errors import InvalidParameterError
 from fmgrasp_env.grasping.grasp_model import GraspModel, build_region_grasp_model
+from fmgrasp_env.perception.model_scan import SourceSurface, source_surface
 
-__all__ = ["SIZE_RANGE", "CustomObject", "check_object_size"]
+__all__ = ["SIZE_RANGE", "CustomObject", "PartLabels", "check_object_size", "read_part_labels"]
 
 #: Bounding-box diagonal a custom mesh may have, m: from a 1 cm bead to a 2 m pole. Outside it
 #: the gripper (68 mm stroke) and the arm (about 0.8 m reach) have nothing meaningful to do, and
@@ -67,6 +75,74 @@ def check_object_size(mesh: Mesh, what: str) -> None:
         )
 
 
+class PartLabels(SimpleNamespace):
+    """Part labels of a source mesh: ``labels`` ``(n,)`` int64 indices into ``names``, and the
+    ``default`` part (a name)."""
+
+    labels: np.ndarray
+    names: tuple[str, ...]
+    default: str
+
+
+def read_part_labels(path: str | os.PathLike[str], n_vertices: int) -> PartLabels:
+    """Read a source part-label file: JSON ``{"names": [...], "labels": [...], "default": ...}``.
+
+    ``labels`` holds one entry per source vertex, in the mesh file's vertex order: an index into
+    ``names`` or a name from it. ``default`` (optional, a name) is the part selected when no
+    ``region`` is given; without it the first name.
+
+    Raises:
+        InvalidParameterError: a missing or unreadable file, a label count other than
+            ``n_vertices``, an unknown label or default, or duplicate names.
+    """
+    where = os.fspath(path)
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InvalidParameterError(f"part-label file {where} not found") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InvalidParameterError(f"part-label file {where} is not valid JSON: {exc}") from None
+    if not isinstance(data, dict) or not {"names", "labels"} <= data.keys():
+        raise InvalidParameterError(
+            f"part-label file {where}: expected an object with 'names' and 'labels'"
+        )
+    names = data["names"]
+    if (
+        not isinstance(names, list)
+        or not names
+        or not all(isinstance(n, str) and n for n in names)
+        or len(set(names)) != len(names)
+    ):
+        raise InvalidParameterError(
+            f"part-label file {where}: 'names' must be a list of distinct non-empty names"
+        )
+    raw = data["labels"]
+    if not isinstance(raw, list) or len(raw) != n_vertices:
+        got = len(raw) if isinstance(raw, list) else type(raw).__name__
+        raise InvalidParameterError(
+            f"part-label file {where}: 'labels' must hold one label per source vertex "
+            f"({n_vertices}), got {got}"
+        )
+    index = {n: i for i, n in enumerate(names)}
+    labels = np.empty(n_vertices, dtype=np.int64)
+    for v, lab in enumerate(raw):
+        if isinstance(lab, str) and lab in index:
+            labels[v] = index[lab]
+        elif isinstance(lab, int) and not isinstance(lab, bool) and 0 <= lab < len(names):
+            labels[v] = lab
+        else:
+            raise InvalidParameterError(
+                f"part-label file {where}: label {lab!r} of vertex {v} is not a part; "
+                f"valid: 0-{len(names) - 1} or {', '.join(names)}"
+            )
+    default = data.get("default", names[0])
+    if default not in index:
+        raise InvalidParameterError(
+            f"part-label file {where}: default {default!r} is not a part; valid: {', '.join(names)}"
+        )
+    return PartLabels(labels=labels, names=tuple(names), default=str(default))
+
+
 def _check_positive(name: str, value: float, unit: str) -> float:
     try:
         v = float(value)
@@ -87,10 +163,11 @@ class CustomObject:
             vertex, one per line (:func:`correspondence.read_map`).
         mass: of the simulated target, kg (> 0).
         friction: its sliding friction coefficient (> 0).
+        source_labels: optional part-label file of the source (:func:`read_part_labels`).
 
     Raises:
-        InvalidParameterError: a mesh outside :data:`SIZE_RANGE`, or a non-positive mass or
-            friction.
+        InvalidParameterError: a mesh outside :data:`SIZE_RANGE`, a non-positive mass or
+            friction, or a bad part-label file.
         correspondence.CorrespondenceError: a mesh file that cannot be read or is not a valid
             surface; ``correspondence.MapFileError``: a ground-truth file that is not one index
             per target vertex (the message names the line).
@@ -103,6 +180,7 @@ class CustomObject:
         target_to_source: str | os.PathLike[str] | None,
         mass: float,
         friction: float,
+        source_labels: str | os.PathLike[str] | None = None,
     ) -> None:
         self.mass = _check_positive("mass", mass, "kg")
         self.friction = _check_positive("friction", friction, "coefficient")
@@ -114,6 +192,14 @@ class CustomObject:
         self.t2s: np.ndarray | None = None
         if target_to_source is not None:
             self.t2s = read_map(target_to_source, tmesh.n_vertices, self.source.n_vertices)
+        #: Part labels of the source, or None.
+        self.parts: PartLabels | None = None
+        if source_labels is not None:
+            self.parts = read_part_labels(source_labels, self.source.n_vertices)
+        #: The rested source surface (m, object frame) and the shift from the file's frame.
+        self.rested_source = self.source.copy_with(_rest_on_table(self.source.vertices))
+        self._source_shift = self.rested_source.vertices[0] - self.source.vertices[0]
+        self._source_object: dataset.ObjectConfig | None = None
         #: The rested target surface (m, object frame).
         self.mesh = tmesh.copy_with(_rest_on_table(tmesh.vertices))
         # Hulls are kept in memory: the files are only what MuJoCo reads when a scene compiles.
@@ -155,29 +241,100 @@ class CustomObject:
         """Remove the hull files (they are written again if :attr:`target` is used later)."""
         self._files.close()
 
+    def source_object(self) -> dataset.ObjectConfig:
+        """The rested source as a one-part dataset object with hull files (what a scan places
+        on the table); its hulls are computed once."""
+        if self._source_object is None:
+            self._source_hulls = dataset.convex_decomposition(self.rested_source)
+        if self._source_object is None or not self._files.exists:
+            folder = self._files.subdir("source")
+            hull_paths = []
+            for j, (hv, hf) in enumerate(self._source_hulls):
+                p = folder / f"hull_{j:02d}.obj"
+                dataset.write_obj(p, hv, hf, f"custom source hull {j}")
+                hull_paths.append(p)
+            mesh_path = folder / "source.obj"
+            self.rested_source.save(mesh_path)
+            n = self.rested_source.n_vertices
+            self._source_object = dataset.ObjectConfig(
+                family="custom",
+                config=0,
+                mesh=self.rested_source,
+                labels=np.zeros(n, dtype=np.int64) if self.parts is None else self.parts.labels,
+                part_names=("object",) if self.parts is None else self.parts.names,
+                default_region="object" if self.parts is None else self.parts.default,
+                mass=self.mass,
+                friction=self.friction,
+                magnitude=0.0,
+                params=np.zeros(0),
+                mesh_path=mesh_path,
+                hull_paths=tuple(hull_paths),
+            )
+        return self._source_object
+
     def grasp_model(
-        self, region: str | int | None, n_regions: int, *, T_world_source: np.ndarray
-    ) -> GraspModel:
-        """Segment the rested source, select ``region`` and plan its grasps (memoised).
+        self,
+        region: str | int | np.ndarray | None,
+        n_regions: int,
+        *,
+        T_world_source: np.ndarray,
+        source: str = "reconstruct",
+        noise: Any = None,
+    ) -> tuple[GraspModel, SourceSurface]:
+        """The source surface, segmented, ``region`` selected and its grasps planned (memoised).
 
         Args:
-            region: k-means cluster id or a 3D point on the source (object frame); ``None``
-                selects cluster 0.
+            region: a part name (needs the part-label file), a k-means cluster id, or a 3D
+                point in the source mesh file's own frame (the cluster nearest to it);
+                ``None`` selects the labelled default part, else cluster 0. A cluster id keeps
+                its meaning only within one ``source`` mode.
             n_regions: number of k-means clusters.
-            T_world_source: ``(4, 4)`` where the rested source stands while planning, world, m.
-        """
-        region = 0 if region is None else region
-        key = array_digest(np.asarray(region), n_regions, np.asarray(T_world_source, dtype=float))
+            T_world_source: ``(4, 4)`` where the rested exact source stands while planning
+                (``source="model"``), world, m; a scan stands where it was captured.
+            source: ``"reconstruct"`` (the source's scan) or ``"model"`` (its exact mesh).
+            noise: the wrist camera's depth noise, for the scan.
 
-        def plan() -> GraspModel:
-            gm = build_region_grasp_model(
-                SimpleNamespace(mesh=self.source.copy_with(_rest_on_table(self.source.vertices))),
-                region,
-                n_regions=n_regions,
-                seed=0,
-                T_world_object=T_world_source,
+        Returns:
+            The grasp model and the surface it was planned on.
+
+        Raises:
+            InvalidParameterError: a part name without a part-label file.
+        """
+        if region is None:
+            region = 0 if self.parts is None else self.parts.default
+        if isinstance(region, str) and self.parts is None:
+            raise InvalidParameterError(
+                f"region {region!r} names a part, but the custom source has no part-label file "
+                "(source_labels=); give a cluster id or a 3D point"
             )
-            return replace(gm, region_name=f"custom: {gm.region_name}")
+        if not isinstance(region, str | int | np.integer):
+            # A point in the file's frame, moved with the source when it was rested.
+            region = np.asarray(region, dtype=np.float64).reshape(3) + self._source_shift
+        key = array_digest(
+            np.asarray(region), n_regions, np.asarray(T_world_source, dtype=float), source,
+            repr(noise),
+        )  # fmt: skip
+
+        def plan() -> tuple[GraspModel, SourceSurface]:
+            obj: Any = (
+                self.source_object()
+                if source == "reconstruct"
+                else SimpleNamespace(mesh=self.rested_source)
+            )
+            surface = source_surface(obj, source, T_world_model=T_world_source, noise=noise)
+            seen = SimpleNamespace(mesh=surface.mesh)
+            if self.parts is not None:
+                seen = SimpleNamespace(
+                    mesh=surface.mesh,
+                    labels=surface.carry_labels(self.parts.labels),
+                    part_names=self.parts.names,
+                    default_region=self.parts.default,
+                )
+            gm = build_region_grasp_model(
+                seen, region, n_regions=n_regions, seed=0,
+                T_world_object=surface.T_world_object,
+            )  # fmt: skip
+            return replace(gm, region_name=f"custom: {gm.region_name}"), surface
 
         return self._grasp_models.get("grasp_model", key, plan)
 
@@ -191,9 +348,9 @@ class CustomObject:
         tree = cKDTree(self.source.vertices[self.t2s])
         return tree.query(self.source.vertices)[1]
 
-    def target_region(self, gm: GraspModel) -> np.ndarray:
-        """Target vertex ids whose ground-truth source vertex is in ``gm``'s region (empty without
-        ground truth), for the part test."""
+    def target_region(self, true_region: np.ndarray) -> np.ndarray:
+        """Target vertex ids whose ground-truth source vertex is in ``true_region`` (source
+        vertex ids of the true mesh; empty without ground truth), for the part test."""
         if self.t2s is None:
             return np.zeros(0, dtype=np.int64)
-        return np.flatnonzero(np.isin(self.t2s, gm.region_vertex_ids)).astype(np.int64)
+        return np.flatnonzero(np.isin(self.t2s, true_region)).astype(np.int64)

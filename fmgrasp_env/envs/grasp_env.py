@@ -34,6 +34,7 @@ import shutil
 import time
 from dataclasses import replace
 from pathlib import Path
+from types import SimpleNamespace
 from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
@@ -60,6 +61,7 @@ from fmgrasp_env.errors import FMGraspError, UnknownObjectError
 from fmgrasp_env.frames import transform_points
 from fmgrasp_env.grasping.grasp_model import GraspModel, build_region_grasp_model
 from fmgrasp_env.perception.cloud import sample_surface
+from fmgrasp_env.perception.model_scan import SOURCE_MODES, SourceSurface, source_surface
 from fmgrasp_env.sim.gripper import PG70
 
 if TYPE_CHECKING:
@@ -119,16 +121,32 @@ def _source_pose() -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=32)
-def _dataset_grasp_model(family: str, region: str | int, n_regions: int, seed: int) -> GraspModel:
-    """Segment C0, select the region and plan its grasps (cached per process)."""
-    gm = build_region_grasp_model(
-        dataset.load_object(family, 0),
-        region,
-        n_regions=n_regions,
-        seed=seed,
-        T_world_object=_source_pose(),
+def _dataset_grasp_model(
+    family: str, region: str | int, n_regions: int, seed: int, source: str, depth_noise: bool
+) -> tuple[GraspModel, SourceSurface]:
+    """The source surface of C0 (its scan or its exact mesh), segmented, the region selected
+    and its grasps planned (cached per process); part labels reach a scan by nearest vertices."""
+    obj = dataset.load_object(family, 0)
+    surface = source_surface(
+        obj, source, T_world_model=_source_pose(), noise=_depth_noise(depth_noise)
     )
-    return replace(gm, region_name=f"{family}: {gm.region_name}")
+    seen = SimpleNamespace(
+        mesh=surface.mesh,
+        labels=surface.carry_labels(obj.labels),
+        part_names=obj.part_names,
+        default_region=obj.default_region,
+    )
+    gm = build_region_grasp_model(
+        seen, region, n_regions=n_regions, seed=seed, T_world_object=surface.T_world_object
+    )
+    return replace(gm, region_name=f"{family}: {gm.region_name}"), surface
+
+
+def _depth_noise(on: bool) -> Any:
+    """The wrist camera's :class:`~fmgrasp_env.perception.camera.DepthNoise`."""
+    from fmgrasp_env.perception.camera import DepthNoise
+
+    return DepthNoise(*KINECT_DEPTH_NOISE) if on else DepthNoise()
 
 
 def _quat_wxyz_to_matrix(q: np.ndarray) -> np.ndarray:
@@ -204,10 +222,18 @@ class FMGraspEnv(gym.Env):
         config: target configuration 1..4 (0 is the model itself); ``reset(options={"config"})``
             overrides it per episode.
         region: the source region: a part name (mapped to the k-means cluster that overlaps it
-            most; default the family's), or a cluster id.
+            most; default the family's), a cluster id, or a 3D point (the source's object
+            frame; the cluster nearest to it). A cluster id keeps its meaning only within one
+            ``source`` mode: the scan and the exact mesh are segmented separately.
         n_regions: k-means clusters (the paper: 7, :data:`N_REGIONS`).
         perception: ``"reconstruct"`` (wrist views → Poisson mesh, the paper's pipeline) or
             ``"true"`` (the true target surface, for fast experiments).
+        source: the surface the grasp model is built on: ``"reconstruct"`` (the paper's: the
+            model object C0 scanned once with the same wrist views and reconstruction, at a
+            fixed seeded placement, stored on disk; :mod:`~fmgrasp_env.perception.model_scan`)
+            or ``"model"`` (the exact C0 mesh). Part names reach a scan from the true C0 by
+            nearest vertices; the part test and the oracle's ground truth stay on the true
+            object.
         n_points: size of the observed cloud.
         render_mode: ``rgb_array``, ``depth_array`` or ``human``.
         width, height: size of ``render()`` frames, px (at most the scene's 1280 x 960
@@ -215,7 +241,10 @@ class FMGraspEnv(gym.Env):
         camera_name: the camera ``render()`` looks through: ``scene_camera`` (the workcell
             from the front right) or ``pg70_wrist_camera``.
         source_mesh, target_mesh: custom object files; ``target_to_source``: optional
-            ground-truth file (one source index per target vertex, per line).
+            ground-truth file (one source index per target vertex, per line);
+            ``source_labels``: optional part-label file of the source (JSON, see
+            :func:`~fmgrasp_env.envs.custom_object.read_part_labels`), so that ``region`` can
+            name a part.
         mass, friction: of a custom object (kg, coefficient).
         weights: reward weights for (lift, rotate, shake, part), see :data:`TESTS`.
         video_path: if set, the next ``step`` records its whole trial to this MP4.
@@ -245,6 +274,7 @@ class FMGraspEnv(gym.Env):
         region: str | int | None = None,
         n_regions: int = N_REGIONS,
         perception: str = "reconstruct",
+        source: str = "reconstruct",
         n_points: int = N_POINTS,
         render_mode: str | None = None,
         width: int = RENDER_WIDTH,
@@ -253,6 +283,7 @@ class FMGraspEnv(gym.Env):
         source_mesh: str | os.PathLike[str] | None = None,
         target_mesh: str | os.PathLike[str] | None = None,
         target_to_source: str | os.PathLike[str] | None = None,
+        source_labels: str | os.PathLike[str] | None = None,
         mass: float = CUSTOM_MASS,
         friction: float = CUSTOM_FRICTION,
         weights: tuple[float, float, float, float] = REWARD_WEIGHTS,
@@ -263,6 +294,8 @@ class FMGraspEnv(gym.Env):
             raise UnknownObjectError(
                 f"unknown perception {perception!r}; valid: {', '.join(PERCEPTION_MODES)}"
             )
+        if source not in SOURCE_MODES:
+            raise UnknownObjectError(f"unknown source {source!r}; valid: {', '.join(SOURCE_MODES)}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise UnknownObjectError(
                 f"unknown render_mode {render_mode!r}; valid: {', '.join(self.metadata['render_modes'])}"
@@ -278,13 +311,18 @@ class FMGraspEnv(gym.Env):
         if self.custom:
             if source_mesh is None or target_mesh is None:
                 raise UnknownObjectError("a custom object needs source_mesh and target_mesh files")
-            self._custom = CustomObject(source_mesh, target_mesh, target_to_source, mass, friction)
+            self._custom = CustomObject(
+                source_mesh, target_mesh, target_to_source, mass, friction, source_labels
+            )
             self.family = "custom"
         else:
+            if source_labels is not None:
+                raise UnknownObjectError("source_labels is for custom objects (object=None)")
             dataset.family(str(object))  # validates the name
             self.family = str(object)
         self.region = region
         self.perception = perception
+        self.source = source
         self.render_mode = render_mode
         self._view = (
             EnvRenderer(render_mode, self.render_width, self.render_height, self.camera_name)
@@ -314,18 +352,26 @@ class FMGraspEnv(gym.Env):
         self._robot: Any = None
         self._target: Any = None
         self._target_region: np.ndarray = np.zeros(0, dtype=np.int64)
+        self._surface: SourceSurface | None = None
         #: Wall-clock seconds of the last reset / step by stage (planning, perception, trial).
         self.timings: dict[str, float] = {}
 
     # -- set-up -----------------------------------------------------------------------------------
-    def _grasp_model(self) -> GraspModel:
+    def _grasp_model(self) -> tuple[GraspModel, SourceSurface]:
+        """The grasp model and the source surface it was planned on."""
+        noise = _depth_noise(self.depth_noise)
         if self.custom:
             return self._custom.grasp_model(
-                self.region, self.n_regions, T_world_source=_source_pose()
-            )
+                self.region, self.n_regions, T_world_source=_source_pose(),
+                source=self.source, noise=noise,
+            )  # fmt: skip
         fam = dataset.family(self.family)
         region = fam.default_region if self.region is None else self.region
-        return _dataset_grasp_model(self.family, region, self.n_regions, 0)
+        if isinstance(region, np.ndarray | list | tuple):
+            region = tuple(float(x) for x in np.asarray(region, dtype=float).reshape(-1))
+        return _dataset_grasp_model(
+            self.family, region, self.n_regions, 0, self.source, self.depth_noise
+        )
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -349,7 +395,7 @@ class FMGraspEnv(gym.Env):
         from fmgrasp_env.sim.scene import build_scene
 
         t0 = time.perf_counter()
-        gm = self._grasp_model()
+        gm, self._surface = self._grasp_model()
         t_plan = time.perf_counter() - t0
         config, target = self._load_target(config, magnitude)
         self._target = target
@@ -363,11 +409,13 @@ class FMGraspEnv(gym.Env):
         t1 = time.perf_counter()
         mesh, cloud, normals = self._perceive(target, true_world, key, seed)
         t_perc = time.perf_counter() - t1
-        gt = self._ground_truth(gm, mesh, true_world)
-        # The part test is scored on the true object: the source region's vertices, carried
-        # to the target by the ground truth (identity on dataset vertex ids).
+        gt = self._ground_truth(self._surface, mesh, true_world)
+        # The part test is scored on the true object: the true source vertices of the region
+        # (through the surface's links), carried to the target by the ground truth (identity
+        # on dataset vertex ids).
+        true_region = self._surface.true_region(gm.region_vertex_ids)
         self._target_region = (
-            gm.region_vertex_ids if not self.custom else self._custom.target_region(gm)
+            true_region if not self.custom else self._custom.target_region(true_region)
         )
         self.task = GraspTask(
             family=self.family,
@@ -410,16 +458,14 @@ class FMGraspEnv(gym.Env):
             if cached is not None:
                 return cached
         if self.perception == "reconstruct":
-            from fmgrasp_env.perception.camera import DepthNoise
             from fmgrasp_env.perception.capture import capture_and_reconstruct
             from fmgrasp_env.perception.views import CaptureParams
 
-            noise = DepthNoise(*KINECT_DEPTH_NOISE) if self.depth_noise else DepthNoise()
             rec = capture_and_reconstruct(
                 self._scene,
                 robot=self._robot,
                 seed=perception_seed,
-                capture=CaptureParams(noise=noise),
+                capture=CaptureParams(noise=_depth_noise(self.depth_noise)),
             )
             if seed is not None:
                 self._perception_cache.put("perception", digest, (rec.mesh, rec.cloud, rec.normals))
@@ -445,15 +491,19 @@ class FMGraspEnv(gym.Env):
         return self._sampled.put("sampled", key, replace(obj, mesh_path=mesh_path))
 
     def _ground_truth(
-        self, gm: GraspModel, mesh: Mesh, true_world: np.ndarray
+        self, surface: SourceSurface, mesh: Mesh, true_world: np.ndarray
     ) -> np.ndarray | None:
+        """``(n_source,)`` for each vertex of the source surface the perceived target vertex at
+        its material point: through the true source vertex nearest to it, then the true target
+        vertex of that (identity for the dataset), then the nearest perceived vertex."""
         if self.custom:
             idx = self._custom.source_to_true_target()
             if idx is None:
                 return None
-            return cKDTree(mesh.vertices).query(true_world[idx])[1].astype(np.int64)
-        # Dataset: source vertex i is true target vertex i; find it on the perceived mesh.
-        return cKDTree(mesh.vertices).query(true_world)[1].astype(np.int64)
+            idx = idx[surface.to_true]
+        else:
+            idx = surface.to_true
+        return cKDTree(mesh.vertices).query(true_world[idx])[1].astype(np.int64)
 
     def _observation(self, cloud: np.ndarray, normals: np.ndarray) -> dict[str, np.ndarray]:
         n = len(cloud)

@@ -189,20 +189,20 @@ def split_trial_specs(
 _ENVS: dict[tuple, Any] = {}
 
 
-def _env(obj: str, perception: str, depth_noise: bool) -> Any:
+def _env(obj: str, perception: str, depth_noise: bool, source: str) -> Any:
     """The environment of this process for an object (made once, reset per trial)."""
     import gymnasium as gym
 
     import fmgrasp_env  # noqa: F401  (registers the ids)
 
-    k = (obj, perception, depth_noise)
+    k = (obj, perception, depth_noise, source)
     if k not in _ENVS:
-        _ENVS[k] = gym.make(ENV_ID, **_env_kwargs(obj, perception, depth_noise)).unwrapped
+        _ENVS[k] = gym.make(ENV_ID, **_env_kwargs(obj, perception, depth_noise, source)).unwrapped
     return _ENVS[k]
 
 
-def _env_kwargs(obj: str, perception: str, depth_noise: bool) -> dict[str, Any]:
-    return {"object": obj, "perception": perception, "depth_noise": depth_noise}
+def _env_kwargs(obj: str, perception: str, depth_noise: bool, source: str) -> dict[str, Any]:
+    return {"object": obj, "perception": perception, "depth_noise": depth_noise, "source": source}
 
 
 def _identity(spec: TrialSpec) -> dict[str, Any]:
@@ -252,12 +252,16 @@ def _execute(
 
 
 def _run_trial(
-    spec: TrialSpec, perception: str, video_dir: str | None, video_failures: bool
+    spec: TrialSpec,
+    perception: str,
+    video_dir: str | None,
+    video_failures: bool,
+    source: str = "reconstruct",
 ) -> dict[str, str]:
     """Reset, plan with the policy, execute: the trial's CSV row."""
     from fmgrasp_env.transfer.policies import make_policy
 
-    env = _env(spec.object, perception, spec.depth_noise)
+    env = _env(spec.object, perception, spec.depth_noise, source)
     options: dict[str, Any] = (
         {"config": spec.config} if spec.config >= 0 else {"magnitude": spec.magnitude}
     )
@@ -295,7 +299,7 @@ def _run_trial(
             FMGraspWarning,
             stacklevel=2,
         )
-        return _run_trial(spec, perception, None, False)
+        return _run_trial(spec, perception, None, False, source)
     return format_row(values)
 
 
@@ -304,6 +308,7 @@ def run_group(
     perception: str = "reconstruct",
     video_dir: str | None = None,
     video_failures: bool = False,
+    source: str = "reconstruct",
 ) -> list[dict[str, str]]:
     """Run trials that share a target and a seed (one reset each, same placement and views).
 
@@ -312,12 +317,13 @@ def run_group(
         perception: ``reconstruct`` (the paper's) or ``true``.
         video_dir: record every trial there.
         video_failures: keep only the videos of trials that did not pass all four tests.
+        source: the grasp model's surface, ``reconstruct`` (the paper's) or ``model``.
 
     Returns:
         One CSV row per trial (:func:`~fmgrasp_env.evaluation.records.format_row`), with every
         diagnostic the policy put in ``grasp.info``; ``cause`` is still empty.
     """
-    return [_run_trial(s, perception, video_dir, video_failures) for s in specs]
+    return [_run_trial(s, perception, video_dir, video_failures, source) for s in specs]
 
 
 # -- many trials ----------------------------------------------------------------------------------
@@ -338,17 +344,21 @@ def check_run(
     jobs: int = 1,
     perception: str = "reconstruct",
     ray_address: str | None = None,
+    source: str = "reconstruct",
 ) -> None:
     """Reject a run :func:`run_trials` could not do, before anything is written or run.
 
     Raises:
-        InvalidParameterError: ``jobs`` below 1, an unknown perception, a trial twice.
+        InvalidParameterError: ``jobs`` below 1, an unknown perception or source, a trial
+            twice.
         FMGraspError: a Ray address that is malformed or where nothing listens.
     """
     if jobs < 1:
         raise InvalidParameterError(f"jobs must be at least 1, got {jobs}")
     if perception not in ("reconstruct", "true"):
         raise InvalidParameterError(f"unknown perception {perception!r}; valid: reconstruct, true")
+    if source not in ("reconstruct", "model"):
+        raise InvalidParameterError(f"unknown source {source!r}; valid: reconstruct, model")
     seen: set[tuple] = set()
     for s in specs:
         if s.key in seen:
@@ -373,6 +383,7 @@ def run_trials(
     progress: bool = True,
     command: Sequence[str] | None = None,
     split: str | None = None,
+    source: str = "reconstruct",
 ) -> list[dict[str, str]]:
     """Run the trials not yet in ``out_dir/trials.csv``, add them, return the rows of ``specs``.
 
@@ -394,6 +405,9 @@ def run_trials(
         progress: tqdm bar over trials.
         command: the command line for the lock and ``run.json`` (default ``sys.argv``).
         split: the :data:`SPLITS` name the specs come from, recorded in ``run.json``.
+        source: the grasp model's surface: ``reconstruct`` (the model object's scan, the
+            paper's) or ``model`` (its exact mesh). Recorded in ``run.json``; a folder holds
+            one source mode's trials.
 
     Returns:
         The rows of ``specs`` (others the file holds are left out), in file order.
@@ -404,7 +418,7 @@ def run_trials(
     """
     from tqdm import tqdm
 
-    check_run(specs, jobs=jobs, perception=perception, ray_address=ray_address)
+    check_run(specs, jobs=jobs, perception=perception, ray_address=ray_address, source=source)
     out = writable_dir(out_dir, "--out")
     if video_dir is not None:
         writable_dir(video_dir, "--video")
@@ -413,7 +427,7 @@ def run_trials(
     with run_lock(out, command):
         done = {row_key(r) for r in repair_trials(csv_path)}
         todo = [s for s in specs if s.key not in done]
-        args = [(g, perception, video_dir, video_failures) for g in _group_specs(todo)]
+        args = [(g, perception, video_dir, video_failures, source) for g in _group_specs(todo)]
         results: Iterator[list[dict[str, str]]] = (  # nothing to run starts no pool, no Ray
             group_results(_run_group_star, args, jobs=jobs, ray_address=ray_address)
             if args
@@ -422,7 +436,7 @@ def run_trials(
         record = run_record(
             command=command,
             env_specs=[
-                env_spec(ENV_ID, _env_kwargs(o, perception, d))
+                env_spec(ENV_ID, _env_kwargs(o, perception, d, source))
                 for o, d in sorted({(s.object, s.depth_noise) for s in specs})
             ],
             seeds=[s.seed for s in specs],
@@ -430,6 +444,7 @@ def run_trials(
             settings={
                 "trials_to_run": len(todo),
                 "perception": perception,
+                "source": source,
                 "jobs": jobs,
                 "ray": ray_address,
             },

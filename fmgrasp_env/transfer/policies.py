@@ -39,7 +39,7 @@ from fmgrasp_env.errors import (
 )
 from fmgrasp_env.transfer import plugins
 from fmgrasp_env.transfer.algorithm import TransferResult, transfer_grasp
-from fmgrasp_env.transfer.params import TransferParams
+from fmgrasp_env.transfer.params import STAGES, TransferParams
 from fmgrasp_env.transfer.replan import ReplanParams
 
 __all__ = [
@@ -169,6 +169,9 @@ class _MatchPolicy(CorrespondencePolicy):
     method = ""
     #: ``correspondence.match`` options this policy passes unless the caller overrides them.
     default_options: ClassVar[Mapping[str, Any]] = MappingProxyType({})
+    #: Stages of the correspondence a policy name can leave out (``fm-table_up``): each name
+    #: maps to the ``correspondence.match`` options that leave it out, applied in this order.
+    switches: ClassVar[Mapping[str, Mapping[str, Any]]] = MappingProxyType({})
 
     def __init__(
         self,
@@ -206,6 +209,20 @@ class FunctionalMapPolicy(_MatchPolicy):
     method = "fm"
     default_options: ClassVar[Mapping[str, Any]] = MappingProxyType(
         {"upright": 5.0, "symmetry": "upright"}
+    )
+    #: The symmetry cues and refinement of the map, each switchable for the ablation:
+    #: ``table_up`` the height-above-table descriptors and ranking (then the candidates are
+    #: ranked extrinsically), ``orientation`` the orientation-preserving term of Ren et al.,
+    #: ``symmetry_probe`` the ranking of sign-flip symmetry candidates (the energy minimiser is
+    #: kept), ``bijective`` the map's consistency with its inverse in the refinement (plain
+    #: ZoomOut instead).
+    switches: ClassVar[Mapping[str, Mapping[str, Any]]] = MappingProxyType(
+        {
+            "table_up": MappingProxyType({"upright": 0.0, "symmetry": "extrinsic"}),
+            "orientation": MappingProxyType({"orientation": "none"}),
+            "symmetry_probe": MappingProxyType({"symmetry": "off"}),
+            "bijective": MappingProxyType({"refine": "zoomout"}),
+        }
     )
 
 
@@ -266,10 +283,39 @@ def split_policy_name(name: str) -> tuple[str, tuple[str, ...]]:
     return base, tuple(stages)
 
 
-def _leave_out(kwargs: dict[str, Any], stages: tuple[str, ...]) -> None:
-    """Put ``stages`` into the ``transfer=`` keyword of a policy's constructor (validated)."""
-    if stages:
-        kwargs["transfer"] = (kwargs.pop("transfer", None) or TransferParams()).without(*stages)
+def policy_switches(cls: type) -> Mapping[str, Mapping[str, Any]]:
+    """The correspondence stages a policy class's name can leave out (empty for most)."""
+    return getattr(cls, "switches", MappingProxyType({}))
+
+
+def _split_stages(cls: type, stages: tuple[str, ...]) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """``stages`` as (correspondence switches of ``cls``, transfer stages), each validated.
+
+    Raises:
+        InvalidParameterError: a name that is neither (the message lists both kinds).
+    """
+    switches = policy_switches(cls)
+    own = tuple(s for s in stages if s in switches)
+    rest = tuple(s for s in stages if s not in switches)
+    bad = [s for s in rest if s not in STAGES]
+    if bad:
+        valid = ", ".join((*STAGES, *switches))
+        raise InvalidParameterError(
+            f"unknown transfer stage {', '.join(map(repr, bad))}; valid: {valid}"
+        )
+    return own, rest
+
+
+def _leave_out(kwargs: dict[str, Any], stages: tuple[str, ...], cls: type) -> None:
+    """Put ``stages`` into a policy's constructor keywords: its own correspondence switches as
+    match options (in the class's order), the rest into ``transfer=`` (validated)."""
+    own, rest = _split_stages(cls, stages)
+    switches = policy_switches(cls)
+    for name in switches:
+        if name in own:
+            kwargs.update(switches[name])
+    if rest:
+        kwargs["transfer"] = (kwargs.pop("transfer", None) or TransferParams()).without(*rest)
 
 
 def check_policy_name(name: str) -> None:
@@ -288,7 +334,7 @@ def check_policy_name(name: str) -> None:
     base, stages = split_policy_name(name)
     if base in POLICIES:
         plugins.warn_if_shadowed(base)
-        TransferParams(disable=stages)
+        _split_stages(POLICIES[base], stages)
     else:
         make_policy(name, seed=0)
 
@@ -312,7 +358,7 @@ def _make_user_policy(name: str, **kwargs: Any) -> TransferPolicy:
                 f"{origin}: transfer stages ({', '.join(stages)}) can be left out only of the "
                 "provided policies and of CorrespondencePolicy subclasses"
             )
-        _leave_out(kwargs, stages)
+        _leave_out(kwargs, stages, factory)
     if "seed" in kwargs and not plugins.accepts(factory, "seed"):
         del kwargs["seed"]
     try:
@@ -327,7 +373,8 @@ def _make_user_policy(name: str, **kwargs: Any) -> TransferPolicy:
             f"{origin}: {factory.__qualname__}() returned an instance of {type(policy).__name__}, "
             "which has no plan(task, reachable)"
         )
-    if stages and any(policy.transfer.enabled(s) for s in stages):
+    transfer_stages = _split_stages(factory, stages)[1] if stages else ()
+    if transfer_stages and any(policy.transfer.enabled(s) for s in transfer_stages):
         raise PolicyConstructionError(
             f"{origin}: its constructor does not pass transfer= on to CorrespondencePolicy, "
             f"so {', '.join(stages)} cannot be left out"
@@ -347,7 +394,9 @@ def make_policy(name: str, **kwargs: Any) -> TransferPolicy:
 
     A name may leave transfer stages out, each after a ``-``: ``"fm-ring_vote-surface_refine"``
     is :class:`FunctionalMapPolicy` with ``TransferParams(disable=("ring_vote", "surface_refine"))``
-    (the stage names: :data:`~fmgrasp_env.transfer.params.STAGES`); a provided policy keeps that
+    (the stage names: :data:`~fmgrasp_env.transfer.params.STAGES`); a policy class's own
+    correspondence switches (:attr:`FunctionalMapPolicy.switches`: ``fm-table_up``) become its
+    match options. A provided policy keeps that
     name. A user's policy can leave stages out only if it is a :class:`CorrespondencePolicy`
     subclass; they reach it as its ``transfer=`` argument.
 
@@ -358,7 +407,7 @@ def make_policy(name: str, **kwargs: Any) -> TransferPolicy:
     base, stages = split_policy_name(name)
     if base not in POLICIES:
         return _make_user_policy(name, **kwargs)
-    _leave_out(kwargs, stages)
+    _leave_out(kwargs, stages, POLICIES[base])
     policy = POLICIES[base](**kwargs)
     policy.name = name
     return policy
