@@ -169,6 +169,7 @@ def test_video_failures_keeps_only_failed_trials(tmp_path):
         tmp_path,
         jobs=1,
         perception="true",
+        source="model",  # a trial ICP fails on the exact source (its outcome is not the point)
         video_dir=str(videos),
         video_failures=True,
         progress=False,

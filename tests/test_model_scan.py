@@ -18,11 +18,11 @@ from fmgrasp_env.perception.model_scan import SourceSurface, scan_model_object
 from fmgrasp_env.transfer.policies import make_policy
 
 
-def _box(n: int = 6) -> Mesh:
+def _box() -> Mesh:
     import trimesh
 
-    tm = trimesh.creation.box(extents=(0.1, 0.06, 0.04)).subdivide().subdivide()
-    return Mesh(np.asarray(tm.vertices), np.asarray(tm.faces), "box")
+    tm = trimesh.creation.icosphere(subdivisions=3, radius=0.05)
+    return Mesh(np.asarray(tm.vertices), np.asarray(tm.faces), "sphere")
 
 
 def test_exact_surface_links_are_the_identity():
@@ -113,7 +113,7 @@ def test_dataset_env_in_both_source_modes(pliers_scan):
         task = info["task"]
         gm = task.grasp_model
         if source == "reconstruct":
-            assert gm.mesh is pliers_scan.mesh
+            assert np.array_equal(gm.mesh.vertices, pliers_scan.mesh.vertices)
         else:
             assert gm.mesh.n_vertices == dataset.load_object("pliers", 0).mesh.n_vertices
         # The part test's region is on the true object and covers the named part mostly.
@@ -170,8 +170,13 @@ def test_custom_object_regions_by_part_name_and_point(labelled_pliers, source):
     by_name.reset(seed=0)
     named = by_name._target_region
     assert len(named) and (c0.labels[named] == part).mean() > 0.8
-    # A point of the default part, in the file's own frame, selects the same cluster.
-    point = c0.mesh.vertices[c0.labels == part].mean(axis=0) + shift
+    # A point deep inside the named region (farthest from the rest of the surface), in the
+    # file's own frame, selects the same cluster.
+    from scipy.spatial import cKDTree
+
+    rest = np.setdiff1d(np.arange(c0.mesh.n_vertices), named)
+    depth = cKDTree(c0.mesh.vertices[rest]).query(c0.mesh.vertices[named])[0]
+    point = c0.mesh.vertices[named[np.argmax(depth)]] + shift
     by_point = FMGraspEnv(**{**kw, "region": point})
     _, info = by_point.reset(seed=0)
     assert np.array_equal(by_point._target_region, named)
