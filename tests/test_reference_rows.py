@@ -8,7 +8,10 @@ were replaced by Drake's (slip moved by under 0.4 mm and 0.12°, no outcome chan
 when the correspondence library's refinement changed (issue #16: the fm row's diagnostics moved
 in the third digit, e.g. region residual 1.929 → 1.909 mm; no outcome changed). They hold the
 exact-mesh source (``source="model"``), which the perceived source's arrival left unchanged to
-the digit. Running
+the digit, and were re-recorded when the planner began weighting grasps by the centre of mass's
+lever (issue #14, measured on the dev split with the scanned source): the teddy's best grasp
+moved, its fm trial now fails the shake instead of the rotation and its oracle the shake;
+the cable oracle tries 3 grasps instead of 1 before one passes IK. Running
 the same trials must give the same rows, to the digit: a change that moves any of them changes
 behaviour and must say so, re-recording the file with the reason in its commit.
 """

@@ -330,9 +330,11 @@ class CustomObject:
                     part_names=self.parts.names,
                     default_region=self.parts.default,
                 )
+            from fmgrasp_env.envs.grasp_env import WEIGHT_BY_COM
+
             gm = build_region_grasp_model(
                 seen, region, n_regions=n_regions, seed=0,
-                T_world_object=surface.T_world_object,
+                T_world_object=surface.T_world_object, weight_by_com=WEIGHT_BY_COM,
             )  # fmt: skip
             return replace(gm, region_name=f"custom: {gm.region_name}"), surface
 

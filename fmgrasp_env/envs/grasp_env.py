@@ -88,6 +88,12 @@ PERCEPTION_MODES = ("reconstruct", "true")
 TESTS = ("lift", "rotation", "shake", "part")
 #: Reward weight of each test in :data:`TESTS` (so the reward counts the tests passed).
 REWARD_WEIGHTS = (1.0, 1.0, 1.0, 1.0)
+#: The source grasp models weight the LoCoMo ranking by the centre of mass's lever
+#: (:func:`~fmgrasp_env.grasping.grasp_model.build_grasp_model`): among grasps of similar score
+#: the short lever holds in the shake. Measured on the dev split with the scanned source: the
+#: pipe's shake 2 → 11 of 12 trials (fm and oracle), no other family changed
+#: (``docs/decisions.md``).
+WEIGHT_BY_COM = True
 #: k-means clusters of the source segmentation (the paper's N_C).
 N_REGIONS = 7
 #: Points in each observation.
@@ -137,8 +143,9 @@ def _dataset_grasp_model(
         default_region=obj.default_region,
     )
     gm = build_region_grasp_model(
-        seen, region, n_regions=n_regions, seed=seed, T_world_object=surface.T_world_object
-    )
+        seen, region, n_regions=n_regions, seed=seed, T_world_object=surface.T_world_object,
+        weight_by_com=WEIGHT_BY_COM,
+    )  # fmt: skip
     return replace(gm, region_name=f"{family}: {gm.region_name}"), surface
 
 

@@ -14,27 +14,46 @@ from fmgrasp_env.sim.gripper import PG70, GripperGeometry
 __all__ = [
     "clear_opening",
     "count_in_boxes",
+    "face_centres",
     "finger_contacts",
     "pad_patches",
     "points_in_gripper",
 ]
 
 
+def face_centres(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """``(m, 3)`` centroid of each triangle, m."""
+    return vertices[faces].mean(axis=1)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a × b`` over the last axis (3), without ``np.cross``'s axis handling (hot loop)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def _ray_hits(
     origins: np.ndarray, direction: np.ndarray, tri: np.ndarray, max_t: float
 ) -> np.ndarray:
-    """Distance along ``direction`` to the first triangle hit for each origin (inf if none)."""
-    e1 = tri[:, 1] - tri[:, 0]
-    e2 = tri[:, 2] - tri[:, 0]
-    pvec = np.cross(direction, e2)  # (m, 3)
-    det = (e1 * pvec).sum(axis=1)
+    """Distance along ``direction`` to the first triangle hit for each origin (inf if none).
+
+    Möller–Trumbore with one direction for all rays: every per-ray quantity is an affine
+    function of the origin, ``u = o·a - a0`` and so on, so the ``(rays, triangles)`` tables are
+    three small matrix products instead of ``(rays, triangles, 3)`` temporaries.
+    """
+    v0 = tri[:, 0]
+    e1 = tri[:, 1] - v0
+    e2 = tri[:, 2] - v0
+    pvec = _cross(np.broadcast_to(direction, e2.shape), e2)  # (m, 3)
+    det = np.einsum("ij,ij->i", e1, pvec)
     ok = np.abs(det) > 1e-14
     inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-    s = origins[:, None, :] - tri[None, :, 0]  # (r, m, 3)
-    u = (s * pvec[None]).sum(axis=2) * inv[None]
-    qvec = np.cross(s, e1[None])
-    v = (qvec * direction[None, None]).sum(axis=2) * inv[None]
-    t = (qvec * e2[None]).sum(axis=2) * inv[None]
+    # u = (o - v0)·pvec; v = ((o - v0) × e1)·d = (o - v0)·(e1 × d); t = (o - v0)·(e1 × e2).
+    a = np.stack([pvec, _cross(e1, np.broadcast_to(direction, e1.shape)), _cross(e1, e2)])
+    a *= inv[None, :, None]
+    offset = np.einsum("mk,jmk->jm", v0, a)  # (3, m)
+    u, v, t = (origins @ a[j].T - offset[j] for j in range(3))
     hit = ok[None] & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= max_t)
     return np.where(hit, t, np.inf).min(axis=1)
 
@@ -48,11 +67,14 @@ def pad_patches(
     gripper: GripperGeometry = PG70,
     grid: int = 3,
     within: float = 1e-3,
+    face_centres: np.ndarray | None = None,
 ) -> tuple[list[np.ndarray], np.ndarray]:
     """The patch each pad touches when closing from ``opening``: its ray hits near the first.
 
     Rays start on a ``grid × grid`` lattice over each pad and travel along the closing axis
     toward the other finger; a pad's patch is the hits within ``within`` of its earliest one.
+    ``face_centres`` (``(m, 3)``, :func:`face_centres`) saves recomputing them when one surface
+    is probed many times.
 
     Returns:
         ``patches``, two ``(k, 3)`` arrays of world points (−y finger, +y finger; empty when
@@ -68,8 +90,9 @@ def pad_patches(
     # the TCP, and a triangle's centre within its circumradius of any of its points (2 cm
     # allowed for that).
     reach = float(np.linalg.norm([0.5 * opening + 0.005, half_w, half_l])) + 0.02
-    centres = vertices[faces].mean(axis=1)
-    near = np.linalg.norm(centres - p, axis=1) < reach
+    centres = face_centres if face_centres is not None else vertices[faces].mean(axis=1)
+    d = centres - p
+    near = np.einsum("ij,ij->i", d, d) < reach * reach
     tri = vertices[faces[near]]
     patches = [np.zeros((0, 3)), np.zeros((0, 3))]
     travel = np.full(2, np.inf)
@@ -96,19 +119,21 @@ def finger_contacts(
     *,
     gripper: GripperGeometry = PG70,
     grid: int = 3,
+    face_centres: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Where the two pads would first touch the surface when closing from ``opening``.
 
     The centroid of each pad's patch (:func:`pad_patches`, hits within 1 mm of the first
-    touch): a flat pad touches a patch, not a point.
+    touch): a flat pad touches a patch, not a point. ``face_centres``: see :func:`pad_patches`.
 
     Returns:
         ``contacts (2, 3)`` (−y finger, +y finger; NaN where the pad hits nothing) and
         ``travel (2,)`` closing distance of each finger before touching, m (inf: no hit).
     """
     patches, travel = pad_patches(
-        vertices, faces, T_world_tool, opening, gripper=gripper, grid=grid
-    )
+        vertices, faces, T_world_tool, opening, gripper=gripper, grid=grid,
+        face_centres=face_centres,
+    )  # fmt: skip
     contacts = np.full((2, 3), np.nan)
     for j, patch in enumerate(patches):
         if len(patch):

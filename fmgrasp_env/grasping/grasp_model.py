@@ -21,7 +21,7 @@ from scipy.spatial import cKDTree
 from correspondence.mesh import Mesh
 from fmgrasp_env.errors import EmptyRegionError, PlannerError
 from fmgrasp_env.frames import transform_points
-from fmgrasp_env.grasping.contacts import pad_patches
+from fmgrasp_env.grasping.contacts import face_centres, pad_patches
 from fmgrasp_env.grasping.grasp_set import (
     DEFAULT_PARAMS,
     GraspSet,
@@ -210,9 +210,11 @@ def build_grasp_model(
         region_name: label stored with the model.
         weight_by_com: weight the LoCoMo score by the lever of gravity about the closing axis,
             with the mesh's uniform-density centre of mass (see ``LoCoMoParams.com_scale``).
-            Off by default: a short lever can favour pinching a part end to end, where it turns
-            in the pads, while the pure LoCoMo ranking's best feasible grasp holds on every
-            family's default region.
+            Off by default here: on the exact C0 meshes the weighting prefers pinching the
+            cable's plug end to end, which turns in the pads. The environment turns it on
+            (:data:`fmgrasp_env.envs.grasp_env.WEIGHT_BY_COM`): on the scanned source the
+            unweighted ranking takes the far side of a hand-wheel's rim, which turns in the
+            shake (``docs/decisions.md``).
         region_margin: contacts are chosen at least this far (m) from the rest of the surface,
             so that the pads' contact patches stay in the region after re-planning (default
             :data:`REGION_MARGIN`); the whole region is used when the margin leaves no grasp.
@@ -329,10 +331,11 @@ def _patches_in_region(
     in_region = np.zeros(len(vertices), dtype=bool)
     in_region[region_ids] = True
     ok = np.zeros(len(grasps), dtype=bool)
+    centres = face_centres(vertices, faces)
     for i in range(len(grasps)):
         patches, _ = pad_patches(
             vertices, faces, grasps.T_world_tool[i], float(grasps.opening[i]),
-            gripper=gripper, grid=PATCH_GRID, within=PATCH_DEPTH,
+            gripper=gripper, grid=PATCH_GRID, within=PATCH_DEPTH, face_centres=centres,
         )  # fmt: skip
         ok[i] = all(len(q) and in_region[tree.query(q)[1]].all() for q in patches)
     return ok
@@ -357,6 +360,7 @@ def build_region_grasp_model(
     table_height: float = 0.0,
     params: LoCoMoParams = DEFAULT_PARAMS,
     gripper: GripperGeometry = PG70,
+    weight_by_com: bool = False,
 ) -> GraspModel:
     """The paper's pipeline on a dataset object: k-means regions, a user pick, region grasps.
 
@@ -370,6 +374,8 @@ def build_region_grasp_model(
         table_height: table z, m.
         params: planner parameters.
         gripper: jaw geometry.
+        weight_by_com: weight the ranking by the centre of mass's lever
+            (:func:`build_grasp_model`).
 
     Raises:
         RegionError: unknown cluster id or part, or a point off the object.
@@ -388,5 +394,5 @@ def build_region_grasp_model(
     )
     return build_grasp_model(
         mesh, sel.vertex_ids, T_world_object=T_world_object, table_height=table_height,
-        params=params, gripper=gripper, region_name=sel.label,
+        params=params, gripper=gripper, region_name=sel.label, weight_by_com=weight_by_com,
     )  # fmt: skip

@@ -30,6 +30,7 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
+from fmgrasp_env.caching import LRUCache, array_digest
 from fmgrasp_env.envs.task import GraspTask
 from fmgrasp_env.errors import (
     FMGraspError,
@@ -154,6 +155,8 @@ class CorrespondencePolicy:
             "time_transfer": t2 - t1,
         }
         info.update({f"time_{k}": v for k, v in timings.items()})
+        if "cached" in timings:
+            info["map_reused"] = 1.0  # the map of an earlier plan on the same meshes
         gt = task.ground_truth_source_to_target
         if gt is not None:
             # Diagnostic only (never used to plan): how far the region's matches are from truth.
@@ -163,6 +166,11 @@ class CorrespondencePolicy:
                 np.linalg.norm(V[s2t[ids]] - V[gt[ids]], axis=1).mean()
             )
         return Grasp(res.T_world_tool, res.opening, info)
+
+
+#: Maps computed in this process, by content of both meshes, method and options (a map is a
+#: deterministic function of them), so that the variants of one trial share one computation.
+MATCH_CACHE = LRUCache(4)
 
 
 class _MatchPolicy(CorrespondencePolicy):
@@ -187,11 +195,22 @@ class _MatchPolicy(CorrespondencePolicy):
         self.last_correspondence: Any = None
 
     def source_to_target(self, task: GraspTask) -> tuple[np.ndarray, dict[str, float]]:
+        """The map of ``correspondence.match``; a map this process already computed for the
+        same meshes and options (an ablation's variants of one trial differ only after it) is
+        reused from :data:`MATCH_CACHE`, with ``timings`` ``{"cached": 0.0}``."""
         import correspondence as cr
 
-        res = cr.match(
-            task.source_mesh_world, task.target_mesh, method=self.method, **self.match_options
-        )
+        source, target = task.source_mesh_world, task.target_mesh
+        key = array_digest(
+            source.vertices, source.faces, target.vertices, target.faces, self.method,
+            repr(sorted(self.match_options.items())),
+        )  # fmt: skip
+        res = MATCH_CACHE.peek("match", key)
+        if res is not None:
+            self.last_correspondence = res
+            return np.asarray(res.source_to_target, dtype=np.int64), {"cached": 0.0}
+        res = cr.match(source, target, method=self.method, **self.match_options)
+        MATCH_CACHE.put("match", key, res)
         self.last_correspondence = res
         return np.asarray(res.source_to_target, dtype=np.int64), dict(res.timings)
 

@@ -16,7 +16,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from fmgrasp_env.frames import transform_points
-from fmgrasp_env.grasping.contacts import finger_contacts, points_in_gripper
+from fmgrasp_env.grasping.contacts import face_centres, finger_contacts, points_in_gripper
 from fmgrasp_env.sim.gripper import PG70, GripperGeometry
 
 __all__ = [
@@ -169,6 +169,12 @@ class _ReplanCost:
         self.T_world_tool = T_world_tool
         self.target_contacts = target_contacts
         self.vertices, self.faces, self.opening = vertices, faces, opening
+        self.centres = face_centres(vertices, faces)
+        # Only vertices within the gripper's reach of the TCP can be inside its boxes.
+        self.tree = cKDTree(vertices)
+        self.reach = max(
+            float(np.linalg.norm(np.abs(c) + h)) for c, h in gripper.boxes(opening)
+        )
         self.reachable = reachable
         self.q_pad = (
             None if source_contacts_tool is None else np.asarray(source_contacts_tool)[:, [0, 2]]
@@ -183,7 +189,7 @@ class _ReplanCost:
         """Contact term (units), mean contact error (m), pad-placement term (units)."""
         p = self.p
         c, _ = finger_contacts(self.vertices, self.faces, T, self.opening, gripper=self.gripper,
-                               grid=p.contact_grid)  # fmt: skip
+                               grid=p.contact_grid, face_centres=self.centres)  # fmt: skip
         d = np.linalg.norm(c - self.target_contacts, axis=1)
         missed = ~np.isfinite(d)
         d_units = np.where(missed, p.miss_penalty, d / p.contact_scale)
@@ -205,7 +211,10 @@ class _ReplanCost:
         f = p.mu1 * c_units + p.mu2 * eps + p.mu3 * pad_units
         f += (
             p.collision_penalty
-            * points_in_gripper(self.vertices, T, self.opening, self.gripper)
+            * points_in_gripper(
+                self.vertices[self.tree.query_ball_point(T[:3, 3], self.reach)],
+                T, self.opening, self.gripper,
+            )  # fmt: skip
             / 10.0
         )
         if check_ik:
