@@ -172,9 +172,7 @@ class _ReplanCost:
         self.centres = face_centres(vertices, faces)
         # Only vertices within the gripper's reach of the TCP can be inside its boxes.
         self.tree = cKDTree(vertices)
-        self.reach = max(
-            float(np.linalg.norm(np.abs(c) + h)) for c, h in gripper.boxes(opening)
-        )
+        self.reach = max(float(np.linalg.norm(np.abs(c) + h)) for c, h in gripper.boxes(opening))
         self.reachable = reachable
         self.q_pad = (
             None if source_contacts_tool is None else np.asarray(source_contacts_tool)[:, [0, 2]]
@@ -209,14 +207,8 @@ class _ReplanCost:
         c_units, _, pad_units = self.contact_error(T)
         eps = float(((xi / self.scale) ** 2).sum())
         f = p.mu1 * c_units + p.mu2 * eps + p.mu3 * pad_units
-        f += (
-            p.collision_penalty
-            * points_in_gripper(
-                self.vertices[self.tree.query_ball_point(T[:3, 3], self.reach)],
-                T, self.opening, self.gripper,
-            )  # fmt: skip
-            / 10.0
-        )
+        near = self.vertices[self.tree.query_ball_point(T[:3, 3], self.reach)]
+        f += p.collision_penalty * points_in_gripper(near, T, self.opening, self.gripper) / 10.0
         if check_ik:
             key = np.round(xi, 6).tobytes()
             if key not in self.ik_cache:
