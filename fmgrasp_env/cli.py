@@ -61,14 +61,17 @@ def _dataset_rows(families: Sequence[str] | None = None) -> list[list[Any]]:
 
 def _default_part_only(obj: Any) -> Any:
     """``obj`` with two labels for the picture: its default part (1) and everything else (0)."""
-    from dataclasses import replace
+    from dataclasses import is_dataclass, replace
+    from types import SimpleNamespace
 
     inside = obj.labels == obj.part_names.index(obj.default_region)
-    return replace(
-        obj,
-        labels=inside.astype(obj.labels.dtype),
-        part_names=("other parts", f"{obj.default_region} (default)"),
-    )
+    changes = {
+        "labels": inside.astype(obj.labels.dtype),
+        "part_names": ("other parts", f"{obj.default_region} (default)"),
+    }
+    if is_dataclass(obj) and not isinstance(obj, type):
+        return replace(obj, **changes)
+    return SimpleNamespace(**{**vars(obj), **changes})
 
 
 def _dataset_show(args: argparse.Namespace) -> int:
@@ -79,11 +82,34 @@ def _dataset_show(args: argparse.Namespace) -> int:
         _check_choices("family", args.families, _all_families())
     out = writable_file(args.out, "--out", IMAGE_SUFFIXES)
     rows = _dataset_rows(args.families)
+    if args.scans:
+        rows = [[row[0], _scan_entry(row[0])] for row in rows]
     if args.default_part:
         rows = [[_default_part_only(obj) for obj in row] for row in rows]
     viz.render_contact_sheet(rows, out)
     print(f"contact sheet: {out}")
     return 0
+
+
+def _scan_entry(obj: Any) -> Any:
+    """C0's wrist-camera scan (the default source) as a contact-sheet entry, labels carried."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from fmgrasp_env.perception.model_scan import scan_model_object
+
+    scan = scan_model_object(obj)
+    gap = np.linalg.norm(scan.mesh.vertices - obj.mesh.vertices[scan.to_true], axis=1)
+    return SimpleNamespace(
+        family=obj.family,
+        mesh=scan.mesh,
+        labels=scan.carry_labels(obj.labels),
+        part_names=obj.part_names,
+        default_region=obj.default_region,
+        title=f"{obj.family} C0 scan: {scan.mesh.n_vertices} vertices\n"
+        f"median gap to C0 {1000 * np.median(gap):.1f} mm",
+    )
 
 
 def _dataset_check(args: argparse.Namespace) -> int:
@@ -186,7 +212,7 @@ def _ablate(args: argparse.Namespace) -> int:
     for split_specs in specs.values():  # every mistake before anything runs
         check_run(
             split_specs, jobs=args.jobs, perception=args.perception, ray_address=args.ray,
-            source=args.source,
+            source=args.source, sensor=args.sensor,
         )  # fmt: skip
     out = writable_dir(args.out, "--out")
     t0 = time.perf_counter()
@@ -200,6 +226,7 @@ def _ablate(args: argparse.Namespace) -> int:
             ray_address=args.ray,
             perception=args.perception,
             source=args.source,
+            sensor=args.sensor,
             video_dir=args.video,
             video_failures=args.video_failures,
             command=args.command_line,
@@ -277,7 +304,7 @@ def _run_and_report(args: argparse.Namespace, specs, *, sweep: bool) -> int:
     # Every mistake before anything is written or run.
     check_run(
         specs, jobs=args.jobs, perception=args.perception, ray_address=args.ray,
-        source=args.source,
+        source=args.source, sensor=args.sensor,
     )  # fmt: skip
     out = writable_dir(args.out, "--out")
     if args.video is not None:
@@ -296,6 +323,7 @@ def _run_and_report(args: argparse.Namespace, specs, *, sweep: bool) -> int:
             command=args.command_line,
             split=getattr(args, "split", None),
             source=args.source,
+            sensor=args.sensor,
         )
         write_table(rows, out / "table.md")
         plots = write_plots(rows, out)
@@ -403,6 +431,12 @@ def _common_run_args(
         help="grasp model on the model object's wrist-camera scan (the paper's) or its exact mesh",
     )
     p.add_argument(
+        "--sensor",
+        default="ideal",
+        choices=["ideal", "kinect", "d435"],
+        help="wrist depth camera preset (errors of a Kinect- or RealSense-class sensor)",
+    )
+    p.add_argument(
         "--disable-stage",
         nargs="+",
         metavar="STAGE",
@@ -444,6 +478,11 @@ def _parser() -> argparse.ArgumentParser:
     )
     s.add_argument(
         "--default-part", action="store_true", help="colour only each family's default part"
+    )
+    s.add_argument(
+        "--scans",
+        action="store_true",
+        help="each family's C0 beside its wrist-camera scan (the default source), labels carried",
     )
     s.set_defaults(func=_dataset_show)
     c = dsub.add_parser("check", help="load every configuration; --physics drops each on a plane")

@@ -91,7 +91,8 @@ def render_contact_sheet(
     """Families as rows, configurations as columns, parts coloured; a legend per row.
 
     Args:
-        objects: rows of :class:`~fmgrasp_env.assets.dataset.ObjectConfig`.
+        objects: rows of :class:`~fmgrasp_env.assets.dataset.ObjectConfig` (or objects with
+            ``family``, ``mesh``, ``labels``, ``part_names`` and a ``title``).
         out_png: destination PNG.
     """
     import matplotlib
@@ -108,11 +109,11 @@ def render_contact_sheet(
             colours = PART_COLOURS[obj.labels % len(PART_COLOURS)]
             elev, azim = _VIEWS.get(obj.family, (35.0, -60.0))
             draw_mesh(ax, obj.mesh.vertices, obj.mesh.faces, colours, elev=elev, azim=azim)
-            dist = obj.distortion.get("mean", 0.0)
-            ax.set_title(
-                f"{obj.family} C{obj.config}  m={obj.magnitude:.2f}\nedge distortion {100 * dist:.1f}%",
-                fontsize=9,
-            )
+            title = getattr(obj, "title", None)
+            if title is None:
+                dist = obj.distortion.get("mean", 0.0)
+                title = f"{obj.family} C{obj.config}  m={obj.magnitude:.2f}\nedge distortion {100 * dist:.1f}%"
+            ax.set_title(title, fontsize=9)
         handles = [
             Patch(color=PART_COLOURS[k % len(PART_COLOURS)], label=name)
             for k, name in enumerate(row[0].part_names)
