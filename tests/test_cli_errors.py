@@ -140,6 +140,16 @@ def _cases(tmp: Path) -> dict[str, tuple[list[str], str, Path | None]]:
             "argument --source: invalid choice: 'scan'",
             fresh("a2"),
         ),
+        "--sensor unknown": (
+            [*RUN, "--sensor", "lidar", "--out", str(fresh("se1"))],
+            "argument --sensor: invalid choice: 'lidar'",
+            fresh("se1"),
+        ),
+        "--sensor with --depth-noise": (
+            [*RUN, "--sensor", "kinect", "--depth-noise", "--out", str(fresh("se2"))],
+            "--depth-noise is the axial noise model; it cannot be combined with --sensor kinect",
+            fresh("se2"),
+        ),
         "--trials not a number": (
             [*RUN, "--trials", "three", "--out", str(fresh("tx"))],
             "evaluate: argument --trials: invalid int value: 'three'",

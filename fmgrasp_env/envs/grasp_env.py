@@ -128,14 +128,12 @@ def _source_pose() -> np.ndarray:
 
 @functools.lru_cache(maxsize=32)
 def _dataset_grasp_model(
-    family: str, region: str | int, n_regions: int, seed: int, source: str, depth_noise: bool
+    family: str, region: str | int, n_regions: int, seed: int, source: str, noise: Any
 ) -> tuple[GraspModel, SourceSurface]:
     """The source surface of C0 (its scan or its exact mesh), segmented, the region selected
     and its grasps planned (cached per process); part labels reach a scan by nearest vertices."""
     obj = dataset.load_object(family, 0)
-    surface = source_surface(
-        obj, source, T_world_model=_source_pose(), noise=_depth_noise(depth_noise)
-    )
+    surface = source_surface(obj, source, T_world_model=_source_pose(), noise=noise)
     seen = SimpleNamespace(
         mesh=surface.mesh,
         labels=surface.carry_labels(obj.labels),
@@ -149,11 +147,12 @@ def _dataset_grasp_model(
     return replace(gm, region_name=f"{family}: {gm.region_name}"), surface
 
 
-def _depth_noise(on: bool) -> Any:
-    """The wrist camera's :class:`~fmgrasp_env.perception.camera.DepthNoise`."""
-    from fmgrasp_env.perception.camera import DepthNoise
+def _sensor_noise(sensor: str, depth_noise: bool) -> Any:
+    """The wrist camera's :class:`~fmgrasp_env.perception.camera.DepthNoise`: the ``sensor``
+    preset, or the axial model of ``depth_noise=True``."""
+    from fmgrasp_env.perception.camera import DepthNoise, sensor_model
 
-    return DepthNoise(*KINECT_DEPTH_NOISE) if on else DepthNoise()
+    return DepthNoise(*KINECT_DEPTH_NOISE) if depth_noise else sensor_model(sensor)
 
 
 def _quat_wxyz_to_matrix(q: np.ndarray) -> np.ndarray:
@@ -255,8 +254,12 @@ class FMGraspEnv(gym.Env):
         mass, friction: of a custom object (kg, coefficient).
         weights: reward weights for (lift, rotate, shake, part), see :data:`TESTS`.
         video_path: if set, the next ``step`` records its whole trial to this MP4.
-        depth_noise: wrist-depth noise on (:data:`KINECT_DEPTH_NOISE`) for
-            ``perception="reconstruct"``.
+        depth_noise: wrist-depth noise on (:data:`KINECT_DEPTH_NOISE`, axial noise only) for
+            ``perception="reconstruct"``; kept as the alias of that model.
+        sensor: the wrist camera's depth errors, a preset of
+            :data:`~fmgrasp_env.perception.camera.SENSORS` (``ideal``, ``kinect``, ``d435``:
+            axial and lateral noise, missing pixels at grazing incidence and depth edges,
+            flying pixels), for the targets and the scanned source alike.
 
     ``reset(options=...)`` accepts ``config`` (1..4) or ``magnitude`` (a new configuration drawn
     by :func:`fmgrasp_env.assets.dataset.sample_configuration` with that deformation magnitude).
@@ -296,6 +299,7 @@ class FMGraspEnv(gym.Env):
         weights: tuple[float, float, float, float] = REWARD_WEIGHTS,
         video_path: str | os.PathLike[str] | None = None,
         depth_noise: bool = False,
+        sensor: str = "ideal",
     ) -> None:
         if perception not in PERCEPTION_MODES:
             raise UnknownObjectError(
@@ -338,6 +342,13 @@ class FMGraspEnv(gym.Env):
         )
         self.video_path = video_path
         self.depth_noise = bool(depth_noise)
+        if self.depth_noise and sensor != "ideal":
+            raise UnknownObjectError(
+                f"depth_noise=True is the axial noise model; it cannot be combined with "
+                f"sensor={sensor!r} (use one of them)"
+            )
+        self.sensor = sensor
+        self._noise = _sensor_noise(sensor, self.depth_noise)
         # Same seed, same scene, same views: perception results are memoised per (target, seed)
         # so that comparing policies on one trial pays for the capture once.
         self._perception_cache = LRUCache(PERCEPTION_CACHE_SIZE)
@@ -366,7 +377,7 @@ class FMGraspEnv(gym.Env):
     # -- set-up -----------------------------------------------------------------------------------
     def _grasp_model(self) -> tuple[GraspModel, SourceSurface]:
         """The grasp model and the source surface it was planned on."""
-        noise = _depth_noise(self.depth_noise)
+        noise = self._noise
         if self.custom:
             return self._custom.grasp_model(
                 self.region, self.n_regions, T_world_source=_source_pose(),
@@ -376,9 +387,7 @@ class FMGraspEnv(gym.Env):
         region = fam.default_region if self.region is None else self.region
         if isinstance(region, np.ndarray | list | tuple):
             region = tuple(float(x) for x in np.asarray(region, dtype=float).reshape(-1))
-        return _dataset_grasp_model(
-            self.family, region, self.n_regions, 0, self.source, self.depth_noise
-        )
+        return _dataset_grasp_model(self.family, region, self.n_regions, 0, self.source, noise)
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -406,7 +415,7 @@ class FMGraspEnv(gym.Env):
         t_plan = time.perf_counter() - t0
         config, target = self._load_target(config, magnitude)
         self._target = target
-        key = (config, None if magnitude is None else float(magnitude), seed, self.depth_noise)
+        key = (config, None if magnitude is None else float(magnitude), seed, repr(self._noise))
         self._scene = build_scene(target, rng=self.np_random)
         self._robot = Robot(self._scene)
         if self._view is not None:
@@ -472,7 +481,7 @@ class FMGraspEnv(gym.Env):
                 self._scene,
                 robot=self._robot,
                 seed=perception_seed,
-                capture=CaptureParams(noise=_depth_noise(self.depth_noise)),
+                capture=CaptureParams(noise=self._noise),
             )
             if seed is not None:
                 self._perception_cache.put("perception", digest, (rec.mesh, rec.cloud, rec.normals))

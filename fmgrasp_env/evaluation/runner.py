@@ -189,20 +189,25 @@ def split_trial_specs(
 _ENVS: dict[tuple, Any] = {}
 
 
-def _env(obj: str, perception: str, depth_noise: bool, source: str) -> Any:
+def _env(obj: str, perception: str, depth_noise: bool, source: str, sensor: str) -> Any:
     """The environment of this process for an object (made once, reset per trial)."""
     import gymnasium as gym
 
     import fmgrasp_env  # noqa: F401  (registers the ids)
 
-    k = (obj, perception, depth_noise, source)
+    k = (obj, perception, depth_noise, source, sensor)
     if k not in _ENVS:
-        _ENVS[k] = gym.make(ENV_ID, **_env_kwargs(obj, perception, depth_noise, source)).unwrapped
+        kwargs = _env_kwargs(obj, perception, depth_noise, source, sensor)
+        _ENVS[k] = gym.make(ENV_ID, **kwargs).unwrapped
     return _ENVS[k]
 
 
-def _env_kwargs(obj: str, perception: str, depth_noise: bool, source: str) -> dict[str, Any]:
-    return {"object": obj, "perception": perception, "depth_noise": depth_noise, "source": source}
+def _env_kwargs(
+    obj: str, perception: str, depth_noise: bool, source: str, sensor: str = "ideal"
+) -> dict[str, Any]:
+    kwargs = {"object": obj, "perception": perception, "depth_noise": depth_noise}
+    kwargs.update(source=source, sensor=sensor)
+    return kwargs
 
 
 def _identity(spec: TrialSpec) -> dict[str, Any]:
@@ -257,11 +262,12 @@ def _run_trial(
     video_dir: str | None,
     video_failures: bool,
     source: str = "reconstruct",
+    sensor: str = "ideal",
 ) -> dict[str, str]:
     """Reset, plan with the policy, execute: the trial's CSV row."""
     from fmgrasp_env.transfer.policies import make_policy
 
-    env = _env(spec.object, perception, spec.depth_noise, source)
+    env = _env(spec.object, perception, spec.depth_noise, source, sensor)
     options: dict[str, Any] = (
         {"config": spec.config} if spec.config >= 0 else {"magnitude": spec.magnitude}
     )
@@ -299,7 +305,7 @@ def _run_trial(
             FMGraspWarning,
             stacklevel=2,
         )
-        return _run_trial(spec, perception, None, False, source)
+        return _run_trial(spec, perception, None, False, source, sensor)
     return format_row(values)
 
 
@@ -309,6 +315,7 @@ def run_group(
     video_dir: str | None = None,
     video_failures: bool = False,
     source: str = "reconstruct",
+    sensor: str = "ideal",
 ) -> list[dict[str, str]]:
     """Run trials that share a target and a seed (one reset each, same placement and views).
 
@@ -318,12 +325,13 @@ def run_group(
         video_dir: record every trial there.
         video_failures: keep only the videos of trials that did not pass all four tests.
         source: the grasp model's surface, ``reconstruct`` (the paper's) or ``model``.
+        sensor: the wrist camera's preset (:data:`~fmgrasp_env.perception.camera.SENSORS`).
 
     Returns:
         One CSV row per trial (:func:`~fmgrasp_env.evaluation.records.format_row`), with every
         diagnostic the policy put in ``grasp.info``; ``cause`` is still empty.
     """
-    return [_run_trial(s, perception, video_dir, video_failures, source) for s in specs]
+    return [_run_trial(s, perception, video_dir, video_failures, source, sensor) for s in specs]
 
 
 # -- many trials ----------------------------------------------------------------------------------
@@ -345,12 +353,13 @@ def check_run(
     perception: str = "reconstruct",
     ray_address: str | None = None,
     source: str = "reconstruct",
+    sensor: str = "ideal",
 ) -> None:
     """Reject a run :func:`run_trials` could not do, before anything is written or run.
 
     Raises:
-        InvalidParameterError: ``jobs`` below 1, an unknown perception or source, a trial
-            twice.
+        InvalidParameterError: ``jobs`` below 1, an unknown perception, source or sensor, a
+            sensor preset with ``depth_noise`` trials, a trial twice.
         FMGraspError: a Ray address that is malformed or where nothing listens.
     """
     if jobs < 1:
@@ -359,6 +368,14 @@ def check_run(
         raise InvalidParameterError(f"unknown perception {perception!r}; valid: reconstruct, true")
     if source not in ("reconstruct", "model"):
         raise InvalidParameterError(f"unknown source {source!r}; valid: reconstruct, model")
+    from fmgrasp_env.perception.camera import SENSORS
+
+    if sensor not in SENSORS:
+        raise InvalidParameterError(f"unknown sensor {sensor!r}; valid: {', '.join(SENSORS)}")
+    if sensor != "ideal" and any(s.depth_noise for s in specs):
+        raise InvalidParameterError(
+            f"--depth-noise is the axial noise model; it cannot be combined with --sensor {sensor}"
+        )
     seen: set[tuple] = set()
     for s in specs:
         if s.key in seen:
@@ -384,6 +401,7 @@ def run_trials(
     command: Sequence[str] | None = None,
     split: str | None = None,
     source: str = "reconstruct",
+    sensor: str = "ideal",
 ) -> list[dict[str, str]]:
     """Run the trials not yet in ``out_dir/trials.csv``, add them, return the rows of ``specs``.
 
@@ -408,6 +426,8 @@ def run_trials(
         source: the grasp model's surface: ``reconstruct`` (the model object's scan, the
             paper's) or ``model`` (its exact mesh). Recorded in ``run.json``; a folder holds
             one source mode's trials.
+        sensor: the wrist camera's depth preset (``ideal``, ``kinect``, ``d435``), recorded in
+            ``run.json``; a folder holds one sensor's trials.
 
     Returns:
         The rows of ``specs`` (others the file holds are left out), in file order.
@@ -418,7 +438,10 @@ def run_trials(
     """
     from tqdm import tqdm
 
-    check_run(specs, jobs=jobs, perception=perception, ray_address=ray_address, source=source)
+    check_run(
+        specs, jobs=jobs, perception=perception, ray_address=ray_address, source=source,
+        sensor=sensor,
+    )  # fmt: skip
     out = writable_dir(out_dir, "--out")
     if video_dir is not None:
         writable_dir(video_dir, "--video")
@@ -427,7 +450,9 @@ def run_trials(
     with run_lock(out, command):
         done = {row_key(r) for r in repair_trials(csv_path)}
         todo = [s for s in specs if s.key not in done]
-        args = [(g, perception, video_dir, video_failures, source) for g in _group_specs(todo)]
+        args = [
+            (g, perception, video_dir, video_failures, source, sensor) for g in _group_specs(todo)
+        ]
         results: Iterator[list[dict[str, str]]] = (  # nothing to run starts no pool, no Ray
             group_results(_run_group_star, args, jobs=jobs, ray_address=ray_address)
             if args
@@ -436,7 +461,7 @@ def run_trials(
         record = run_record(
             command=command,
             env_specs=[
-                env_spec(ENV_ID, _env_kwargs(o, perception, d, source))
+                env_spec(ENV_ID, _env_kwargs(o, perception, d, source, sensor))
                 for o, d in sorted({(s.object, s.depth_noise) for s in specs})
             ],
             seeds=[s.seed for s in specs],
@@ -445,6 +470,7 @@ def run_trials(
                 "trials_to_run": len(todo),
                 "perception": perception,
                 "source": source,
+                "sensor": sensor,
                 "jobs": jobs,
                 "ray": ray_address,
             },

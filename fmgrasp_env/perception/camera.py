@@ -12,28 +12,109 @@ from typing import NamedTuple
 import numpy as np
 
 __all__ = [
+    "SENSORS",
     "DepthNoise",
     "DepthView",
     "backproject",
     "intrinsics",
     "noisy_depth",
+    "sensor_model",
 ]
 
 
 @dataclass(frozen=True)
 class DepthNoise:
-    """Optional sensor realism (off by default): Gaussian depth noise and quantisation.
+    """A depth sensor's errors (all off by default: the ideal sensor).
 
     Attributes:
-        sigma_constant: standard deviation independent of distance, m.
-        sigma_quadratic: additional standard deviation per m² of depth (structured-light and
-            stereo sensors grow with z²), 1/m.
+        sigma_constant: axial standard deviation independent of distance, m.
+        sigma_quadratic: additional axial standard deviation per m² of depth, 1/m: stereo and
+            structured-light sensors measure disparity, so a fixed disparity error grows as z².
         quantum: depth quantisation step, m (0 = none).
+        lateral_px: standard deviation of the lateral displacement of each depth sample in the
+            image, px (the correlation window of stereo / speckle matching blurs edges
+            sideways).
+        grazing_deg: pixels whose surface is seen at a larger angle of incidence (between the
+            viewing ray and the surface normal) return no depth (90 = off).
+        edge_jump: a relative depth jump ``|Δz| / z`` to a neighbouring pixel above this marks a
+            depth discontinuity (0 = off); its pixels return no depth, or are flying pixels.
+        flying_fraction: the share of discontinuity pixels that return a depth between the two
+            sides instead of none (flying pixels, m of air between object and background).
+        dropout: share of the remaining pixels that return no depth at random.
     """
 
     sigma_constant: float = 0.0
     sigma_quadratic: float = 0.0
     quantum: float = 0.0
+    lateral_px: float = 0.0
+    grazing_deg: float = 90.0
+    edge_jump: float = 0.0
+    flying_fraction: float = 0.0
+    dropout: float = 0.0
+
+    @property
+    def is_ideal(self) -> bool:
+        """No error at all."""
+        return self == DepthNoise()
+
+    @property
+    def axial_only(self) -> bool:
+        """Only axial noise and quantisation (the model before the presets)."""
+        return (self.lateral_px, self.grazing_deg, self.edge_jump, self.dropout) == (
+            0.0, 90.0, 0.0, 0.0,
+        )  # fmt: skip
+
+
+#: Sensor presets by name (``sensor=``).
+#:
+#: - ``ideal``: exact depth.
+#: - ``kinect``: a structured-light sensor of the Kinect v1 class at 0.3-0.6 m. Axial
+#:   σ = 1 mm + 2.5 mm/m² · z² (1.4 mm at 0.4 m; Nguyen, Izadi and Lovell, "Modeling Kinect
+#:   sensor noise for improved 3D reconstruction and tracking", 3DIMPVT 2012, fit
+#:   σ_z = 1.2 mm + 1.9 mm/m² (z − 0.4 m)² below 60° incidence), 1 mm output quantisation,
+#:   lateral σ 0.8 px (their lateral fit at low incidence), no depth beyond 75° incidence
+#:   (their noise rises steeply past about 70°), and along depth edges (5 % jumps) a third of
+#:   the pixels flying, the rest missing.
+#: - ``d435``: an active-stereo sensor of the RealSense D4xx class at the same range. Intel's
+#:   data sheet gives the RMS error as z² · subpixel / (focal px · baseline); with its 0.08
+#:   subpixel, 50 mm baseline and 447 px focal length (848 px over 87°) that is 0.6 mm at
+#:   0.4 m, and measured short-range errors are several times that, so σ = 1.5 mm +
+#:   5 mm/m² · z² (2.3 mm at 0.4 m); lateral σ 1 px, no depth beyond 70° incidence, half the
+#:   pixels along 3 % depth jumps flying, and 1 % random dropout.
+SENSORS: dict[str, DepthNoise] = {
+    "ideal": DepthNoise(),
+    "kinect": DepthNoise(
+        sigma_constant=0.001,
+        sigma_quadratic=0.0025,
+        quantum=0.001,
+        lateral_px=0.8,
+        grazing_deg=75.0,
+        edge_jump=0.05,
+        flying_fraction=1.0 / 3.0,
+    ),
+    "d435": DepthNoise(
+        sigma_constant=0.0015,
+        sigma_quadratic=0.005,
+        lateral_px=1.0,
+        grazing_deg=70.0,
+        edge_jump=0.03,
+        flying_fraction=0.5,
+        dropout=0.01,
+    ),
+}
+
+
+def sensor_model(name: str) -> DepthNoise:
+    """The :data:`SENSORS` preset ``name``.
+
+    Raises:
+        UnknownObjectError: an unknown name (the message lists the presets).
+    """
+    from fmgrasp_env.errors import UnknownObjectError
+
+    if name not in SENSORS:
+        raise UnknownObjectError(f"unknown sensor {name!r}; valid: {', '.join(SENSORS)}")
+    return SENSORS[name]
 
 
 class DepthView(NamedTuple):
@@ -99,21 +180,103 @@ def backproject(
     return p_cam @ T_world_cam[:3, :3].T + T_world_cam[:3, 3]
 
 
-def noisy_depth(depth: np.ndarray, noise: DepthNoise, rng: np.random.Generator) -> np.ndarray:
-    """A depth image with Gaussian noise of sigma ``a + b z²`` and quantisation.
+def noisy_depth(
+    depth: np.ndarray,
+    noise: DepthNoise,
+    rng: np.random.Generator,
+    K: np.ndarray | None = None,
+    *,
+    max_depth: float = np.inf,
+) -> np.ndarray:
+    """The depth image a sensor with errors ``noise`` returns for the exact ``depth``.
+
+    In order: the pixels a sensor cannot measure are found on the exact image (incidence beyond
+    ``grazing_deg``, needing ``K``; depth discontinuities and random dropout), each sample is
+    displaced sideways (``lateral_px``), Gaussian axial noise of σ = a + b z² is added and
+    quantised, and unmeasured pixels become NaN, except the flying share of the discontinuity
+    pixels, which take a depth drawn between the two sides. With only axial noise and
+    quantisation the draws are those of the plain axial model.
 
     Args:
         depth: ``(h, w)`` distance along the optical axis, m.
-        noise: the noise model.
-        rng: draws the noise (not used when both sigmas are 0).
+        noise: the sensor's errors.
+        rng: draws the noise (one generator per capture: every view draws in turn).
+        K: ``(3, 3)`` pinhole matrix, px (needed for the incidence test).
+        max_depth: pixels at or beyond this are background (no surface), m.
 
     Returns:
-        ``(h, w)`` float32 noisy depth, m.
+        ``(h, w)`` float32 noisy depth, m (NaN: no depth).
     """
     z = depth.astype(np.float64)
-    sigma = noise.sigma_constant + noise.sigma_quadratic * z**2
-    if np.any(sigma > 0):
-        z = z + sigma * rng.standard_normal(z.shape)
+    if noise.axial_only:
+        sigma = noise.sigma_constant + noise.sigma_quadratic * z**2
+        if np.any(sigma > 0):
+            z = z + sigma * rng.standard_normal(z.shape)
+        if noise.quantum > 0:
+            z = np.round(z / noise.quantum) * noise.quantum
+        return z.astype(np.float32)
+    surface = np.isfinite(z) & (z < max_depth)
+    missing = np.zeros(z.shape, dtype=bool)
+    if noise.grazing_deg < 90.0 and K is not None:
+        missing |= surface & (_incidence_cos(z, K) < np.cos(np.deg2rad(noise.grazing_deg)))
+    edge, other = _discontinuities(z, noise.edge_jump)
+    flying = edge & (rng.random(z.shape) < noise.flying_fraction)
+    missing |= edge & ~flying
+    if noise.dropout > 0:
+        missing |= surface & (rng.random(z.shape) < noise.dropout)
+    if noise.lateral_px > 0:
+        h, w = z.shape
+        v, u = np.mgrid[0:h, 0:w]
+        dv = np.rint(v + noise.lateral_px * rng.standard_normal(z.shape)).astype(np.int64)
+        du = np.rint(u + noise.lateral_px * rng.standard_normal(z.shape)).astype(np.int64)
+        src = (np.clip(dv, 0, h - 1), np.clip(du, 0, w - 1))
+        z, missing, flying, other = z[src], missing[src], flying[src], other[src]
+    sigma = noise.sigma_constant + noise.sigma_quadratic * np.minimum(z, 10.0) ** 2
+    z = z + sigma * rng.standard_normal(z.shape)
+    # A flying pixel mixes the two sides of its edge (background capped at max_depth).
+    t = rng.random(z.shape)
+    far = np.minimum(other, max_depth if np.isfinite(max_depth) else other)
+    z = np.where(flying, (1.0 - t) * z + t * far, z)
     if noise.quantum > 0:
         z = np.round(z / noise.quantum) * noise.quantum
+    z[missing] = np.nan
     return z.astype(np.float32)
+
+
+def _incidence_cos(z: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """``(h, w)`` |cos| of the angle between each pixel's viewing ray and the surface normal
+    estimated from the depth image's neighbours (camera frame)."""
+    h, w = z.shape
+    v, u = np.mgrid[0:h, 0:w]
+    x = (u + 0.5 - K[0, 2]) / K[0, 0] * z
+    y = -(v + 0.5 - K[1, 2]) / K[1, 1] * z
+    P = np.stack([x, y, -z], axis=-1)
+    Pu = np.gradient(P, axis=1)
+    Pv = np.gradient(P, axis=0)
+    n = np.cross(Pu, Pv)
+    nn = np.linalg.norm(n, axis=-1)
+    ray = P / np.maximum(np.linalg.norm(P, axis=-1, keepdims=True), 1e-12)
+    cos = np.abs(np.einsum("ijk,ijk->ij", n, ray)) / np.maximum(nn, 1e-30)
+    return np.where(np.isfinite(cos), cos, 0.0)
+
+
+def _discontinuities(z: np.ndarray, jump: float) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels next to a relative depth jump above ``jump`` (all False when 0), and for each
+    pixel the depth across its largest jump (its own depth where there is none)."""
+    other = z.copy()
+    if jump <= 0:
+        return np.zeros(z.shape, dtype=bool), other
+    best = np.zeros(z.shape)
+    for axis in (0, 1):
+        for shift in (1, -1):
+            nb = np.roll(z, shift, axis=axis)
+            # no wrap-around across the image border
+            border = [slice(None)] * 2
+            border[axis] = slice(0, 1) if shift == 1 else slice(-1, None)
+            nb[tuple(border)] = z[tuple(border)]
+            rel = np.abs(nb - z) / np.maximum(np.minimum(nb, z), 1e-9)
+            rel = np.where(np.isfinite(rel), rel, 0.0)
+            bigger = rel > best
+            best = np.where(bigger, rel, best)
+            other = np.where(bigger, nb, other)
+    return best > jump, other

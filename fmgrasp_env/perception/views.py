@@ -182,7 +182,7 @@ def capture_views(
             mujoco.mj_forward(m, d)
             rgb, depth = _render(renderer, d, cam, rgb=params.rgb)
             if rng is not None:
-                depth = noisy_depth(depth, params.noise, rng)
+                depth = noisy_depth(depth, params.noise, rng, K, max_depth=params.max_depth)
             views.append(DepthView(depth, rgb, _camera_pose(d, cam), K, q))
             if len(views) == params.n_views:
                 break
