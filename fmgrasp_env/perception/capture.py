@@ -30,7 +30,11 @@ if TYPE_CHECKING:
     from fmgrasp_env.sim.robot import Robot
     from fmgrasp_env.sim.scene import Scene
 
+#: ``ReconstructionParams.fusion`` choices.
+FUSIONS = ("auto", "points", "tsdf")
+
 __all__ = [
+    "FUSIONS",
     "PerceptionResult",
     "capture_and_reconstruct",
     "object_points",
@@ -94,9 +98,18 @@ def capture_and_reconstruct(
     rng = np.random.default_rng(seed) if seed is not None else None
     views = capture_views(scene, target_world=targets, params=capture, robot=robot, rng=rng)
     t1 = time.perf_counter()
-    points, eyes = _stitch(
+    if reconstruction.fusion not in FUSIONS:
+        raise PerceptionError(
+            f"unknown fusion {reconstruction.fusion!r}; valid: {', '.join(FUSIONS)}"
+        )
+    fusion = reconstruction.fusion
+    if fusion == "auto":
+        fusion = "points" if capture.noise.is_ideal or rng is None else "tsdf"
+    stitch = _tsdf if fusion == "tsdf" else _stitch
+    points, eyes = stitch(
         views, capture, centre=centre, table=table, radius=radius,
         height=reconstruction.workspace_height, bounds=bounds,
+        voxel=reconstruction.voxel_size, truncation=reconstruction.tsdf_truncation,
     )  # fmt: skip
     mesh, cloud, normals = reconstruct_surface(
         points, eyes, table_height=table, target_world=centre,
@@ -139,6 +152,7 @@ def _stitch(
     radius: float,
     height: float,
     bounds: tuple[np.ndarray, np.ndarray] | None,
+    **_: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Back-projected, cropped points ``(k, 3)`` of all views and the eye ``(k, 3)`` that saw
     each, m (the crop box ``bounds``, or else a disc of ``radius`` around ``centre``)."""
@@ -155,6 +169,88 @@ def _stitch(
         pts.append(p)
         eyes.append(np.broadcast_to(v.T_world_cam[:3, 3], p.shape))
     return np.concatenate(pts), np.concatenate(eyes)
+
+
+def _tsdf(
+    views: tuple[DepthView, ...],
+    capture: CaptureParams,
+    *,
+    centre: np.ndarray,
+    table: float,
+    radius: float,
+    height: float,
+    bounds: tuple[np.ndarray, np.ndarray] | None,
+    voxel: float,
+    truncation: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The views fused in a TSDF grid: its zero-crossing points ``(k, 3)`` and, standing in
+    for the eye of each, the point moved 0.1 m along its outward TSDF normal, m.
+
+    Pixels outside the crop (the box ``bounds``, or the disc of ``radius`` around ``centre``)
+    are left out of the integration, so the robot's own links and far parts of the table do
+    not enter the volume.
+    """
+    import open3d as o3d
+
+    integration = o3d.pipelines.integration
+    if bounds is None:
+        lo = np.r_[centre[:2] - radius, table - 0.05]
+        hi = np.r_[centre[:2] + radius, table + height]
+    else:
+        lo, hi = bounds
+    # A uniform grid over the crop (open3d 0.19's ScalableTSDFVolume extracts nothing from
+    # float depth here); about 8e6 cells at 2 mm for a 0.4 m box.
+    length = float(np.max(hi - lo))
+    volume = integration.UniformTSDFVolume(
+        length=length,
+        resolution=int(np.ceil(length / voxel)),
+        sdf_trunc=truncation,
+        color_type=integration.TSDFVolumeColorType.NoColor,
+        origin=np.asarray(lo, dtype=np.float64).reshape(3, 1),
+    )
+    flip = np.diag([1.0, -1.0, -1.0, 1.0])  # MuJoCo camera (y up, looks -z) -> OpenCV
+    for v in views:
+        h, w = v.depth.shape
+        depth = np.nan_to_num(v.depth.astype(np.float32), nan=0.0, posinf=0.0)
+        depth[(depth < capture.min_depth) | (depth > capture.max_depth)] = 0.0
+        world = _pixel_points(depth, v.K, v.T_world_cam)
+        if bounds is None:
+            inside = crop_to_workspace(
+                world.reshape(-1, 3), centre, table_height=table, radius=radius, height=height
+            ).reshape(h, w)
+        else:
+            inside = np.all((world >= bounds[0]) & (world <= bounds[1]), axis=-1)
+        depth[~inside] = 0.0
+        K = v.K
+        # Our pixel centres are at +0.5 (backproject); open3d's at the integer index.
+        intrinsic = o3d.camera.PinholeCameraIntrinsic(
+            w, h, K[0, 0], K[1, 1], K[0, 2] - 0.5, K[1, 2] - 0.5
+        )
+        rgbd = o3d.geometry.RGBDImage.create_from_color_and_depth(
+            o3d.geometry.Image(np.zeros((h, w, 3), dtype=np.uint8)),  # type: ignore[call-overload]
+            o3d.geometry.Image(depth),  # type: ignore[call-overload]
+            depth_scale=1.0,
+            depth_trunc=float(capture.max_depth),
+            convert_rgb_to_intensity=False,
+        )
+        volume.integrate(rgbd, intrinsic, np.linalg.inv(v.T_world_cam @ flip))
+    pcd = volume.extract_point_cloud()
+    points = np.asarray(pcd.points, dtype=np.float64)
+    if not pcd.has_normals() or len(points) == 0:
+        return points, points.copy()
+    normals = np.asarray(pcd.normals, dtype=np.float64)
+    return points, points + 0.1 * normals
+
+
+def _pixel_points(depth: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray) -> np.ndarray:
+    """``(h, w, 3)`` world point of every pixel of ``depth`` (0 depth gives the eye), m."""
+    h, w = depth.shape
+    v, u = np.mgrid[0:h, 0:w]
+    z = depth.astype(np.float64)
+    x = (u + 0.5 - K[0, 2]) / K[0, 0] * z
+    y = -(v + 0.5 - K[1, 2]) / K[1, 1] * z
+    p = np.stack([x, y, -z], axis=-1)
+    return p @ T_world_cam[:3, :3].T + T_world_cam[:3, 3]
 
 
 def object_points(scene: Scene) -> np.ndarray:

@@ -47,6 +47,17 @@ class ReconstructionParams:
         target_vertices: vertex count after quadric decimation (the paper: 3000).
         max_points: a cloud with more voxels than this is re-voxelised coarser (voxel and
             normal radius scaled by ``sqrt(n / max_points)``) to bound the Poisson time; 0 = off.
+        fusion: how the views become one cloud: ``"points"`` stitches their back-projected
+            pixels; ``"tsdf"`` integrates the depth images into a truncated signed-distance
+            grid (open3d ``UniformTSDFVolume`` over the crop, ``voxel_size`` cells,
+            ``tsdf_truncation``) and takes its zero crossing, which averages each surface
+            point over the views that saw it; ``"auto"`` is ``tsdf`` for a noisy sensor and
+            ``points`` for exact depth (measured: ``benchmarks/perception.py``).
+        tsdf_truncation: the TSDF's truncation distance, m.
+        outlier_neighbours: statistical outlier removal on the voxelised cloud: points whose
+            mean distance to this many neighbours exceeds the cloud's mean by
+            ``outlier_std`` standard deviations go (0 = off).
+        outlier_std: see ``outlier_neighbours``.
     """
 
     workspace_radius: float = 0.35
@@ -65,6 +76,10 @@ class ReconstructionParams:
     trim_distance: float = 0.02
     target_vertices: int = 3000
     max_points: int = 15000
+    fusion: str = "auto"
+    tsdf_truncation: float = 0.008
+    outlier_neighbours: int = 0
+    outlier_std: float = 2.0
 
 
 def reconstruct_surface(
@@ -141,6 +156,13 @@ def _object_cloud(
         margin=params.plane_margin, seed=seed,
     )  # fmt: skip
     cloud, views = cloud[above], views[above]
+    if params.outlier_neighbours > 0 and len(cloud) > params.outlier_neighbours:
+        import open3d as o3d
+
+        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud))
+        _, kept_ids = pcd.remove_statistical_outlier(params.outlier_neighbours, params.outlier_std)
+        kept = np.asarray(kept_ids, dtype=np.int64)
+        cloud, views = cloud[kept], views[kept]
     if len(cloud) < 100:
         raise PerceptionError(f"only {len(cloud)} object points left after table removal")
     if params.max_points and len(cloud) > params.max_points:
