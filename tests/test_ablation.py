@@ -21,20 +21,21 @@ def test_variants_cover_every_switch_and_stage_once():
     stages = [n.split("-", 1)[1] for n in names[1:]]
     assert stages == [*FunctionalMapPolicy.switches, *STAGES]
     assert ablation_variants("cpd", ["ring_vote"]) == ["cpd", "cpd-ring_vote"]
-    with pytest.raises(InvalidParameterError, match="unknown transfer stage 'table_up'"):
-        ablation_variants("cpd", ["table_up"])  # an FM switch: CPD has no table-up cue
+    with pytest.raises(InvalidParameterError, match="unknown transfer stage 'orientation'"):
+        ablation_variants("cpd", ["orientation"])  # an FM switch: CPD has no orientation term
     # Leaving stages out of the base leaves them out of every variant too.
     assert "fm-replan-replan" not in ablation_variants("fm-replan")
 
 
 def test_fm_switches_become_match_options_in_order():
-    p = make_policy("fm-table_up-symmetry_probe-ring_vote", seed=0)
-    assert p.match_options["upright"] == 0.0
-    assert p.match_options["symmetry"] == "off"  # symmetry_probe after table_up
+    p = make_policy("fm-orientation-symmetry_probe-ring_vote", seed=0)
+    assert p.match_options == {"orientation": "none", "symmetry": "off"}
     assert p.transfer.disable == ("ring_vote",)
     assert make_policy("fm-bijective").match_options["refine"] == "zoomout"
     assert make_policy("fm-orientation").match_options["orientation"] == "none"
-    assert make_policy("fm").match_options == {"upright": 5.0, "symmetry": "upright"}
+    assert make_policy("fm").match_options == {}
+    # A caller's options win over the switches' absence (the table-top prior, now an option).
+    assert make_policy("fm", upright=5.0).match_options == {"upright": 5.0}
 
 
 def _row(policy, tests, error):

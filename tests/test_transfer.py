@@ -9,8 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from fmgrasp_env.caching import LRUCache
 from fmgrasp_env.errors import EmptyRegionError
-from fmgrasp_env.grasping.contacts import clear_opening, finger_contacts
-from fmgrasp_env.sim.gripper import PG70
+from fmgrasp_env.grasping.contacts import finger_contacts
 from fmgrasp_env.transfer.context import TransferContext
 from fmgrasp_env.transfer.params import TransferParams
 from fmgrasp_env.transfer.replan import ReplanParams, replan
@@ -275,23 +274,6 @@ def test_pad_ray_casts_hit_the_box_faces():
     np.testing.assert_allclose(travel, [0.014, 0.014], atol=1e-9)
     contacts, travel = finger_contacts(v, f, _top_grasp(y_offset=0.2), opening=0.068)
     assert np.isinf(travel).all() and np.isnan(contacts).all()
-
-
-def test_opening_widens_until_the_fingers_clear_the_perceived_surface():
-    box = trimesh.creation.box(extents=(0.04, 0.06, 0.10)).subdivide().subdivide().subdivide()
-    box.apply_translation([0.6, 0.0, 0.05])
-    v = np.asarray(box.vertices)
-    # Centred on the 40 mm box, 48 mm open: 4 mm each side, nothing to widen.
-    assert clear_opening(v, _top_grasp(), 0.048) == pytest.approx(0.048)
-    # 5 mm off centre (a transfer's error): the +y finger's inner face is 1 mm inside the box
-    # until the jaws open one 4 mm step more; 11 mm off, four steps.
-    off = _top_grasp()
-    off[:3, 3] += off[:3, 1] * -0.005
-    assert clear_opening(v, off, 0.048) == pytest.approx(0.052)
-    off[:3, 3] += off[:3, 1] * -0.006
-    assert clear_opening(v, off, 0.048) == pytest.approx(0.064)
-    # Never past the gripper's stroke.
-    assert clear_opening(v, off, 0.060, widen=10) <= PG70.max_opening
 
 
 def test_replanning_lowers_contact_error_of_a_perturbed_grasp():

@@ -41,10 +41,12 @@ def test_unknown_stage_names_are_refused_with_the_valid_ones():
     assert TransferParams(disable="replan").disable == ("replan",)
 
 
-def test_rescue_needs_replanning():
+def test_without_adds_stages_in_order():
     p = TransferParams(disable=("replan",))
-    assert not p.enabled("replan_rescue") and p.enabled("ring_vote")
+    assert not p.enabled("replan") and p.enabled("ring_vote")
     assert p.without("ring_vote").disable == ("replan", "ring_vote")
+    with pytest.raises(InvalidParameterError, match="unknown transfer stage 'clear_opening'"):
+        TransferParams(disable=("clear_opening",))  # removed by the ablation
 
 
 @pytest.mark.parametrize("stage", STAGES)
@@ -92,11 +94,12 @@ def test_ring_vote_off_fits_once(pipe_task, monkeypatch):
     assert seeds == [7]
 
 
-def test_unreachable_everywhere_raises_and_names_the_rescue(pipe_task):
+def test_unreachable_everywhere_raises_and_names_the_grasps_tried(pipe_task):
     from fmgrasp_env.errors import UnreachableGraspError
 
     model, V, F, s2t = pipe_task
-    with pytest.raises(UnreachableGraspError, match="nor does re-planning rescue the first 5"):
+    n = min(50, len(model.grasps))
+    with pytest.raises(UnreachableGraspError, match=f"none of the first {n} transferred grasps"):
         transfer_grasp(model, V, F, s2t, lambda T: False)
     with pytest.raises(UnreachableGraspError, match=r"passes the IK check$"):
         transfer_grasp(

@@ -1,4 +1,4 @@
-"""Where a parallel-jaw grasp touches a surface: pad ray casts, opening clearance, box counts.
+"""Where a parallel-jaw grasp touches a surface: pad ray casts and gripper box counts.
 
 Used on the source (the planner's pad patches must stay inside the region) and on the target
 (the transfer's contact error and collision term). World frame, metres; the tool frame is the
@@ -12,7 +12,6 @@ import numpy as np
 from fmgrasp_env.sim.gripper import PG70, GripperGeometry
 
 __all__ = [
-    "clear_opening",
     "count_in_boxes",
     "face_centres",
     "finger_contacts",
@@ -152,31 +151,3 @@ def points_in_gripper(
 def count_in_boxes(local: np.ndarray, boxes: list[tuple[np.ndarray, np.ndarray]]) -> int:
     """Tool-frame points inside any of the ``(centre, half_extents)`` boxes, counted per box."""
     return sum(int(np.all(np.abs(local - c) < h, axis=1).sum()) for c, h in boxes)
-
-
-def clear_opening(
-    vertices: np.ndarray,
-    T_world_tool: np.ndarray,
-    opening: float,
-    *,
-    gripper: GripperGeometry = PG70,
-    step: float = 0.004,
-    widen: int = 4,
-) -> float:
-    """The smallest jaw opening, from ``opening`` up by ``step`` (``widen`` times at most), whose
-    fingers hold none of the target's vertices (else the one holding fewest).
-
-    A transferred grasp carries the map's and the reconstruction's errors on top of the
-    clearance its source grasp left, so the perceived surface may reach into a finger; this
-    gives the fingers room before anything else judges a collision.
-    """
-    best, best_n = float(opening), None
-    local = (vertices - T_world_tool[:3, 3]) @ T_world_tool[:3, :3]
-    for k in range(widen + 1):
-        o = min(float(opening) + k * step, gripper.max_opening)
-        n = count_in_boxes(local, gripper.boxes(o)[1:])
-        if best_n is None or n < best_n:
-            best, best_n = o, n
-        if n == 0 or o >= gripper.max_opening:
-            break
-    return best

@@ -7,10 +7,8 @@ Y and a point-to-point correspondence:
 2. a robust rigid fit T with R V_X + t ≈ V_Y (:func:`~fmgrasp_env.transfer.rigid.robust_rigid_transform`),
    passed through the fit stages (:mod:`fmgrasp_env.transfer.stages`), from several RANSAC
    seeds among which the ring around the region votes;
-3. the first ranked grasp whose transfer g_Y = T g_i passes the IK check (else the re-planning
-   rescue);
-4. the opening widened to clear Y, then local re-planning of g_Y
-   (:func:`~fmgrasp_env.transfer.replan.replan`, the paper's eq. 2);
+3. the first ranked grasp whose transfer g_Y = T g_i passes the IK check;
+4. local re-planning of g_Y (:func:`~fmgrasp_env.transfer.replan.replan`, the paper's eq. 2);
 5. the grasp with its diagnostics (:class:`TransferResult`, ``info``).
 
 Every stage is named in :data:`~fmgrasp_env.transfer.params.STAGES` and can be left out with
@@ -28,15 +26,10 @@ import numpy as np
 from fmgrasp_env.caching import LRUCache, default_source_cache
 from fmgrasp_env.errors import EmptyRegionError, UnreachableGraspError
 from fmgrasp_env.frames import transform_points
-from fmgrasp_env.grasping.contacts import clear_opening, finger_contacts
+from fmgrasp_env.grasping.contacts import finger_contacts
 from fmgrasp_env.transfer.context import TransferContext
 from fmgrasp_env.transfer.params import TransferParams
-from fmgrasp_env.transfer.replan import (
-    Reachable,
-    ReplanResult,
-    matched_contacts,
-    replan_transferred,
-)
+from fmgrasp_env.transfer.replan import Reachable, matched_contacts, replan_transferred
 from fmgrasp_env.transfer.rigid import robust_rigid_transform
 from fmgrasp_env.transfer.stages import RegionFit
 
@@ -109,8 +102,7 @@ def transfer_grasp(
 
     Raises:
         EmptyRegionError: the model has no grasps or no region vertices.
-        UnreachableGraspError: none of the first ``max_grasps`` transferred grasps is reachable,
-            and the re-planning rescue finds no reachable pose either.
+        UnreachableGraspError: none of the first ``max_grasps`` transferred grasps is reachable.
     """
     grasps = model.grasps
     if len(grasps) == 0 or len(model.region_vertex_ids) < 3:
@@ -141,28 +133,11 @@ def _contacts_map(ctx: TransferContext, T: np.ndarray) -> np.ndarray:
 def _walk(
     ctx: TransferContext, best: RegionFit, info: dict[str, Any], reachable: Reachable
 ) -> TransferResult:
-    """Steps 3-5: the IK walk over the ranked grasps, the rescue, the opening and re-planning."""
+    """Steps 3-5: the IK walk over the ranked grasps, then the local re-planning."""
     params, model, T = ctx.params, ctx.model, best.T
     grasps = model.grasps
     tv, tf = ctx.target_vertices, ctx.target_faces
     s2t = _contacts_map(ctx, T)
-    off_region = params.enabled("off_region_contacts")
-    cutoff = params.off_region_contacts.cutoff * best.fit.threshold if off_region else np.inf
-    replan_params = (
-        dataclasses.replace(params.replan, seed=ctx.seed) if params.enabled("replan") else None
-    )
-
-    def opening_for(i: int) -> float:
-        o = grasps.opening[i]
-        if not params.enabled("clear_opening"):
-            return float(o)
-        c = params.clear_opening
-        return clear_opening(tv, T @ grasps.T_world_tool[i], o, step=c.step, widen=c.widen)
-
-    def replan_one(i: int, p_Y: np.ndarray, opening: float) -> ReplanResult:
-        assert replan_params is not None
-        return replan_transferred(model, i, T, p_Y, opening, tv, tf, reachable, replan_params)
-
     n = min(params.max_grasps, len(grasps))
     tried, chosen = 0, -1
     for i in range(n):
@@ -170,34 +145,22 @@ def _walk(
         if reachable(T @ grasps.T_world_tool[i]):
             chosen = i
             break
-    rp: ReplanResult | None = None
-    p_Y: np.ndarray | None = None
-    n_rescue = min(params.replan_rescue.n_rescue, n) if params.enabled("replan_rescue") else 0
-    if chosen < 0:
-        for i in range(n_rescue):
-            p_i = matched_contacts(model, i, tv, s2t, T, cutoff)
-            rescued = replan_one(i, p_i, opening_for(i))
-            if rescued.reachable:
-                chosen, rp, p_Y = i, rescued, p_i
-                break
     if chosen < 0:
         raise UnreachableGraspError(
             f"none of the first {tried} transferred grasps of {model.region_name or 'the region'} "
             f"passes the IK check"
-            + (f", nor does re-planning rescue the first {n_rescue}" if n_rescue else "")
         )
     g_Y = T @ grasps.T_world_tool[chosen]
-    opening = opening_for(chosen)
-    if p_Y is None:
-        p_Y = matched_contacts(model, chosen, tv, s2t, T, cutoff)
+    opening = float(grasps.opening[chosen])
+    p_Y = matched_contacts(model, chosen, tv, s2t)
     info.update(grasp_index=chosen, grasps_tried=tried)
-    if replan_params is None:
+    if not params.enabled("replan"):
         c, _ = finger_contacts(tv, tf, g_Y, opening)
         err = float(np.linalg.norm(c - p_Y, axis=1).mean())
         info.update(contact_error_before=err, contact_error_after=err)
         return TransferResult(g_Y, opening, T, chosen, p_Y, info)
-    if rp is None:
-        rp = replan_one(chosen, p_Y, opening)
+    replan_params = dataclasses.replace(params.replan, seed=ctx.seed)
+    rp = replan_transferred(model, chosen, T, p_Y, opening, tv, tf, reachable, replan_params)
     info.update(
         contact_error_before=rp.contact_error_before,
         contact_error_after=rp.contact_error_after if rp.reachable else rp.contact_error_before,

@@ -10,10 +10,7 @@ from typing import Any
 from fmgrasp_env.errors import InvalidParameterError
 from fmgrasp_env.transfer.replan import ReplanParams
 from fmgrasp_env.transfer.stages import (
-    ClearOpening,
-    OffRegionContacts,
     RefineGuard,
-    ReplanRescue,
     RingVote,
     SlenderRoll,
     SurfaceRefine,
@@ -30,9 +27,6 @@ STAGES = (
     "refine_guard",
     "ring_vote",
     "contacts_from_fit",
-    "off_region_contacts",
-    "clear_opening",
-    "replan_rescue",
     "replan",
 )
 
@@ -65,7 +59,6 @@ class TransferParams:
         fit: the robust fit.
         slender_roll, symmetry_turn, surface_refine, refine_guard: fit stages, in this order.
         ring_vote: fits from several seeds and the choice among them.
-        off_region_contacts, clear_opening, replan_rescue: grasp stages.
         replan: the local re-planning's weights and search; its seed is the transfer's.
         ring_width: the ring of source vertices around the region that symmetry_turn and
             ring_vote consult, m.
@@ -79,9 +72,6 @@ class TransferParams:
     surface_refine: SurfaceRefine = field(default_factory=SurfaceRefine)
     refine_guard: RefineGuard = field(default_factory=RefineGuard)
     ring_vote: RingVote = field(default_factory=RingVote)
-    off_region_contacts: OffRegionContacts = field(default_factory=OffRegionContacts)
-    clear_opening: ClearOpening = field(default_factory=ClearOpening)
-    replan_rescue: ReplanRescue = field(default_factory=ReplanRescue)
     replan: ReplanParams = field(default_factory=ReplanParams)
     ring_width: float = 0.05
     max_grasps: int = 50
@@ -103,13 +93,11 @@ class TransferParams:
             )
 
     def enabled(self, name: str) -> bool:
-        """Whether stage ``name`` runs (``replan_rescue`` also needs ``replan``)."""
+        """Whether stage ``name`` runs."""
         if name not in STAGES:
             raise InvalidParameterError(
                 f"unknown transfer stage {name!r}; valid: {', '.join(STAGES)}"
             )
-        if name == "replan_rescue" and "replan" in self.disable:
-            return False
         return name not in self.disable
 
     def fit_stages(self) -> tuple[Any, ...]:

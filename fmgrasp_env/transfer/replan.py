@@ -15,7 +15,6 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from fmgrasp_env.frames import transform_points
 from fmgrasp_env.grasping.contacts import face_centres, finger_contacts, points_in_gripper
 from fmgrasp_env.sim.gripper import PG70, GripperGeometry
 
@@ -236,28 +235,12 @@ def _cross_entropy(cost: _ReplanCost, p: ReplanParams) -> tuple[np.ndarray, np.n
 
 
 def matched_contacts(
-    model,
-    index: int,
-    target_vertices: np.ndarray,
-    source_to_target: np.ndarray,
-    T_region: np.ndarray,
-    cutoff: float,
+    model, index: int, target_vertices: np.ndarray, source_to_target: np.ndarray
 ) -> np.ndarray:
-    """p_Y: the source contacts' nearest source vertices, mapped to the target (2, 3).
-
-    A match further than ``cutoff`` (m) from where the region's fit puts the contact is off the
-    region: the target vertex nearest the fit's image of the contact stands in for it
-    (:class:`~fmgrasp_env.transfer.stages.OffRegionContacts`; ``cutoff=inf`` turns that off).
-    """
+    """p_Y: the source contacts' nearest source vertices, mapped to the target (2, 3)."""
     p_c = model.grasps.contacts_world[index]
     nearest = cKDTree(model.vertices_world).query(p_c)[1]
-    p_Y = target_vertices[source_to_target[nearest]]
-    p_fit = transform_points(T_region, p_c)
-    off = np.linalg.norm(p_Y - p_fit, axis=1) > cutoff
-    if off.any():
-        p_Y = p_Y.copy()
-        p_Y[off] = target_vertices[cKDTree(target_vertices).query(p_fit[off])[1]]
-    return p_Y
+    return target_vertices[source_to_target[nearest]]
 
 
 def replan_transferred(

@@ -2,11 +2,10 @@
 
 A *fit stage* takes the region's current :class:`RegionFit` and returns a new one, with its own
 diagnostics added to ``info`` (each named once; they reach ``Grasp.info`` and ``trials.csv``
-unchanged). :class:`RingVote` chooses among fits from several RANSAC seeds; the grasp stages
-(:class:`OffRegionContacts`, :class:`ClearOpening`, :class:`ReplanRescue`) hold the parameters
-of steps of :func:`~fmgrasp_env.transfer.algorithm.transfer_grasp`. Every stage can be left
-out by name (``TransferParams(disable=("ring_vote",))``); ``docs/decisions.md`` records why
-each exists and what it was measured to do.
+unchanged). :class:`RingVote` chooses among fits from several RANSAC seeds. Every stage can be
+left out by name (``TransferParams(disable=("ring_vote",))``); ``docs/decisions.md`` records why
+each exists, what it was measured to do, and the ablation that removed three grasp stages
+(``off_region_contacts``, ``clear_opening``, ``replan_rescue``).
 
 World frame, metres, radians (``docs/conventions.md``).
 """
@@ -33,11 +32,8 @@ from fmgrasp_env.transfer.rigid import (
 from fmgrasp_env.transfer.surface import refine_region_fit, region_symmetries
 
 __all__ = [
-    "ClearOpening",
-    "OffRegionContacts",
     "RefineGuard",
     "RegionFit",
-    "ReplanRescue",
     "RingVote",
     "SlenderRoll",
     "SurfaceRefine",
@@ -282,57 +278,6 @@ class RingVote:
             return fits[0]
         k = context_choice([f.T for f in fits], ctx.ring_points, ctx.ring_matches, self.margin)
         return fits[k]
-
-
-@dataclass(frozen=True)
-class OffRegionContacts:
-    """A contact matched far from where the region's fit puts it is taken from the fit instead.
-
-    The re-planning aims at p_Y, the matches of the source contacts. A match further than
-    ``cutoff`` inlier thresholds from the fit's image of its contact lies off the region, and
-    would drag the grasp after it; the target vertex nearest the fit's image stands in for it.
-
-    Attributes:
-        cutoff: in inlier thresholds of the region's fit.
-    """
-
-    name: ClassVar[str] = "off_region_contacts"
-    cutoff: float = 10.0
-
-
-@dataclass(frozen=True)
-class ClearOpening:
-    """The jaws open until the fingers clear the perceived target.
-
-    A transferred grasp carries the map's and the reconstruction's errors on top of the
-    clearance its source grasp left. The opening widens by ``step`` (``widen`` times at most)
-    while target vertices lie inside a finger
-    (:func:`~fmgrasp_env.grasping.contacts.clear_opening`).
-
-    Attributes:
-        step: m.
-        widen: most steps.
-    """
-
-    name: ClassVar[str] = "clear_opening"
-    step: float = 0.004
-    widen: int = 4
-
-
-@dataclass(frozen=True)
-class ReplanRescue:
-    """When no transferred grasp passes IK, the best few are re-planned before giving up.
-
-    The unreachability penalty Ψ of eq. 2 makes the re-planning look for a reachable pose near
-    each of the first ``n_rescue`` ranked grasps; the first reachable one is taken. Needs
-    ``replan``.
-
-    Attributes:
-        n_rescue: ranked grasps re-planned.
-    """
-
-    name: ClassVar[str] = "replan_rescue"
-    n_rescue: int = 5
 
 
 def _mean_shift(T: np.ndarray, T0: np.ndarray, P: np.ndarray) -> float:
