@@ -199,6 +199,9 @@ def _ablate(args: argparse.Namespace) -> int:
     from fmgrasp_env.evaluation.outputs import writable_dir
     from fmgrasp_env.evaluation.runner import check_run, run_trials, split_trial_specs
 
+    if args.seed is not None:
+        raise InvalidParameterError("ablate runs the splits' own seeds; leave out --seed")
+    args.seed = 0
     _check_run_args(args)
     base = args.policy + "".join(f"-{s}" for s in args.disable_stage or ())
     variants = ablation_variants(base, args.stages)
@@ -423,17 +426,20 @@ def _common_run_args(
     p.add_argument(
         "--video-failures", action="store_true", help="with --video: keep failed trials' only"
     )
+    from fmgrasp_env.perception.camera import SENSORS
+    from fmgrasp_env.perception.model_scan import SOURCE_MODES
+
     p.add_argument("--perception", default="reconstruct", choices=["reconstruct", "true"])
     p.add_argument(
         "--source",
         default="reconstruct",
-        choices=["reconstruct", "model"],
+        choices=list(SOURCE_MODES),
         help="grasp model on the model object's wrist-camera scan (the paper's) or its exact mesh",
     )
     p.add_argument(
         "--sensor",
         default="ideal",
-        choices=["ideal", "kinect", "d435"],
+        choices=list(SENSORS),
         help="wrist depth camera preset (errors of a Kinect- or RealSense-class sensor)",
     )
     p.add_argument(
@@ -539,7 +545,7 @@ def _parser() -> argparse.ArgumentParser:
     a.add_argument(
         "--splits", nargs="+", choices=["dev", "test", "validation"], default=["test", "validation"]
     )
-    _common_run_args(a, trials=3, out="results/ablation")
+    _common_run_args(a, trials=3, out="results/ablation", seed=None)
     a.add_argument("--depth-noise", action="store_true", help="noisy wrist depth")
     a.set_defaults(func=_ablate)
 

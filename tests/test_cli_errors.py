@@ -135,6 +135,11 @@ def _cases(tmp: Path) -> dict[str, tuple[list[str], str, Path | None]]:
             "unknown transfer stage 'ringvote'; valid: slender_roll",
             fresh("a1"),
         ),
+        "ablate --seed": (
+            ["ablate", "--seed", "3", "--out", str(fresh("a3"))],
+            "ablate runs the splits' own seeds; leave out --seed",
+            fresh("a3"),
+        ),
         "ablate unknown source": (
             ["ablate", "--source", "scan", "--out", str(fresh("a2"))],
             "argument --source: invalid choice: 'scan'",

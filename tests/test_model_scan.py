@@ -96,6 +96,8 @@ def test_damaged_stored_scan_is_a_miss(tmp_path, monkeypatch):
     path.parent.mkdir(parents=True)
     path.write_bytes(b"not an npz")
     assert model_scan._read(path, obj.mesh.vertices, "x") is None
+    path.write_bytes(b"PK\x03\x04\x14\x00\x00\x00")  # a zip cut short
+    assert model_scan._read(path, obj.mesh.vertices, "x") is None
     monkeypatch.setenv(model_scan.CACHE_ENV, "off")
     assert model_scan.scan_cache_dir() is None
 
@@ -184,6 +186,19 @@ def test_custom_object_regions_by_part_name_and_point(labelled_pliers, source):
     assert grasp.info["region_match_error"] == 0.0
     by_name.close()
     by_point.close()
+
+
+@pytest.mark.parametrize("region", [[0.1, 0.2], "x", ["a", "b", "c"]])
+def test_bad_region_points_are_refused_in_one_line(labelled_pliers, region):
+    from fmgrasp_env.errors import RegionError
+
+    folder, _, _ = labelled_pliers
+    env = FMGraspEnv(
+        None, perception="true", source="model", source_mesh=folder / "c0.obj",
+        target_mesh=folder / "c1.obj", region=region,
+    )  # fmt: skip
+    with pytest.raises((RegionError, InvalidParameterError)):
+        env.reset(seed=0)
 
 
 def test_part_names_need_a_label_file(labelled_pliers):

@@ -31,3 +31,22 @@ def test_a_split_is_trial_specs_with_its_families_and_first_seed():
 def test_unknown_split_names_the_valid_ones():
     with pytest.raises(InvalidParameterError, match="dev, test, validation"):
         split_trial_specs("train", ["fm"])
+
+
+def test_a_folder_of_one_source_or_sensor_refuses_trials_of_another(tmp_path):
+    import json
+
+    from fmgrasp_env.evaluation.runner import _check_same_settings
+
+    (tmp_path / "run.json").write_text(
+        json.dumps({"settings": {"perception": "reconstruct", "source": "reconstruct"}})
+    )
+    _check_same_settings(tmp_path, perception="reconstruct", source="reconstruct", sensor="ideal")
+    with pytest.raises(InvalidParameterError, match="holds trials run with source 'reconstruct'"):
+        _check_same_settings(tmp_path, perception="reconstruct", source="model", sensor="ideal")
+    with pytest.raises(InvalidParameterError, match="sensor 'ideal'; this run asks for 'd435'"):
+        _check_same_settings(tmp_path, perception="reconstruct", source="reconstruct", sensor="d435")
+    # A record from before the source setting existed holds exact-source trials.
+    (tmp_path / "run.json").write_text(json.dumps({"settings": {"perception": "reconstruct"}}))
+    with pytest.raises(InvalidParameterError, match="source 'model'"):
+        _check_same_settings(tmp_path, perception="reconstruct", source="reconstruct", sensor="ideal")

@@ -56,6 +56,29 @@ def _rest_on_table(vertices: np.ndarray) -> np.ndarray:
     return v
 
 
+def _point(region: object) -> np.ndarray:
+    """A region selector that is neither a name nor a cluster id, as floats (shape unchecked:
+    :func:`~fmgrasp_env.grasping.regions.select_region` refuses a point that is not 3-D).
+
+    Raises:
+        RegionError: it holds anything but numbers.
+    """
+    from fmgrasp_env.errors import RegionError
+
+    try:
+        return np.asarray(region, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise RegionError(
+            f"region {region!r} is neither a part name, a cluster id nor a 3D point"
+        ) from None
+
+
+def _written(obj: dataset.ObjectConfig) -> bool:
+    """Whether an object's surface and hull files are still on disk (``close()`` removes them)."""
+    paths = [obj.mesh_path, *obj.hull_paths]
+    return all(p is not None and Path(p).is_file() for p in paths)
+
+
 def check_object_size(mesh: Mesh, what: str) -> None:
     """Refuse a mesh whose bounding-box diagonal is outside :data:`SIZE_RANGE`.
 
@@ -136,7 +159,7 @@ def read_part_labels(path: str | os.PathLike[str], n_vertices: int) -> PartLabel
                 f"valid: 0-{len(names) - 1} or {', '.join(names)}"
             )
     default = data.get("default", names[0])
-    if default not in index:
+    if not isinstance(default, str) or default not in index:
         raise InvalidParameterError(
             f"part-label file {where}: default {default!r} is not a part; valid: {', '.join(names)}"
         )
@@ -211,7 +234,7 @@ class CustomObject:
     @property
     def target(self) -> dataset.ObjectConfig:
         """The target as a one-part dataset object (rested on the table, hull files on disk)."""
-        if self._target is None or not self._files.exists:
+        if self._target is None or not _written(self._target):
             folder = self._files.path
             hull_paths = []
             for j, (hv, hf) in enumerate(self._hulls):
@@ -246,7 +269,7 @@ class CustomObject:
         on the table); its hulls are computed once."""
         if self._source_object is None:
             self._source_hulls = dataset.convex_decomposition(self.rested_source)
-        if self._source_object is None or not self._files.exists:
+        if self._source_object is None or not _written(self._source_object):
             folder = self._files.subdir("source")
             hull_paths = []
             for j, (hv, hf) in enumerate(self._source_hulls):
@@ -309,7 +332,8 @@ class CustomObject:
             )
         if not isinstance(region, str | int | np.integer):
             # A point in the file's frame, moved with the source when it was rested.
-            region = np.asarray(region, dtype=np.float64).reshape(3) + self._source_shift
+            point = _point(region)
+            region = point + self._source_shift if point.shape == (3,) else point
         key = array_digest(
             np.asarray(region), n_regions, np.asarray(T_world_source, dtype=float), source,
             repr(noise),

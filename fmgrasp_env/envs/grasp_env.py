@@ -228,9 +228,10 @@ class FMGraspEnv(gym.Env):
         config: target configuration 1..4 (0 is the model itself); ``reset(options={"config"})``
             overrides it per episode.
         region: the source region: a part name (mapped to the k-means cluster that overlaps it
-            most; default the family's), a cluster id, or a 3D point (the source's object
-            frame; the cluster nearest to it). A cluster id keeps its meaning only within one
-            ``source`` mode: the scan and the exact mesh are segmented separately.
+            most; default the family's), a cluster id, or a 3D point (the cluster nearest to
+            it; in the dataset object's frame, or in a custom source mesh file's own frame). A
+            cluster id keeps its meaning only within one ``source`` mode: the scan and the
+            exact mesh are segmented separately.
         n_regions: k-means clusters (the paper: 7, :data:`N_REGIONS`).
         perception: ``"reconstruct"`` (wrist views → Poisson mesh, the paper's pipeline) or
             ``"true"`` (the true target surface, for fast experiments).
@@ -386,7 +387,9 @@ class FMGraspEnv(gym.Env):
         fam = dataset.family(self.family)
         region = fam.default_region if self.region is None else self.region
         if isinstance(region, np.ndarray | list | tuple):
-            region = tuple(float(x) for x in np.asarray(region, dtype=float).reshape(-1))
+            from fmgrasp_env.envs.custom_object import _point
+
+            region = tuple(float(x) for x in _point(region))
         return _dataset_grasp_model(self.family, region, self.n_regions, 0, self.source, noise)
 
     def reset(

@@ -388,6 +388,33 @@ def check_run(
         check_ray_address(ray_address)
 
 
+#: What an earlier run's ``run.json`` implies for a setting it does not record (it predates it).
+_LEGACY_SETTINGS = {"perception": "reconstruct", "source": "model", "sensor": "ideal"}
+
+
+def _check_same_settings(out: Path, **settings: str) -> None:
+    """Refuse to add trials to a folder whose trials were run with other run-level settings:
+    the rows do not record them, so a resume would count the old trials as the new mode's.
+
+    Raises:
+        InvalidParameterError: naming the setting, both values and the folder.
+    """
+    import json
+
+    path = out / "run.json"
+    try:
+        earlier = json.loads(path.read_text(encoding="utf-8")).get("settings", {})
+    except (OSError, ValueError, AttributeError):
+        return  # no readable record: nothing to compare with
+    for name, value in settings.items():
+        before = earlier.get(name, _LEGACY_SETTINGS[name])
+        if before != value:
+            raise InvalidParameterError(
+                f"{out} holds trials run with {name} {before!r}; this run asks for {value!r} "
+                f"(rows do not record it): use another --out"
+            )
+
+
 def run_trials(
     specs: Sequence[TrialSpec],
     out_dir: str | os.PathLike[str],
@@ -449,6 +476,8 @@ def run_trials(
     csv_path = out / "trials.csv"
     with run_lock(out, command):
         done = {row_key(r) for r in repair_trials(csv_path)}
+        if done:
+            _check_same_settings(out, perception=perception, source=source, sensor=sensor)
         todo = [s for s in specs if s.key not in done]
         args = [
             (g, perception, video_dir, video_failures, source, sensor) for g in _group_specs(todo)

@@ -30,6 +30,8 @@ if TYPE_CHECKING:
     from fmgrasp_env.sim.robot import Robot
     from fmgrasp_env.sim.scene import Scene
 
+#: Most cells along each side of the TSDF grid (memory: about 50 bytes a cell).
+TSDF_RESOLUTION = 160
 #: ``ReconstructionParams.fusion`` choices.
 FUSIONS = ("auto", "points", "tsdf")
 
@@ -199,11 +201,13 @@ def _tsdf(
     else:
         lo, hi = bounds
     # A uniform grid over the crop (open3d 0.19's ScalableTSDFVolume extracts nothing from
-    # float depth here); about 8e6 cells at 2 mm for a 0.4 m box.
+    # float depth here). It costs about 50 bytes a cell, so a large crop gets coarser cells:
+    # at most TSDF_RESOLUTION³ (2.5 mm for a 0.4 m box, about 200 MB).
     length = float(np.max(hi - lo))
+    resolution = min(int(np.ceil(length / voxel)), TSDF_RESOLUTION)
     volume = integration.UniformTSDFVolume(
         length=length,
-        resolution=int(np.ceil(length / voxel)),
+        resolution=resolution,
         sdf_trunc=truncation,
         color_type=integration.TSDFVolumeColorType.NoColor,
         origin=np.asarray(lo, dtype=np.float64).reshape(3, 1),

@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import tempfile
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -138,7 +139,7 @@ def _read(path: Path, true_vertices: np.ndarray, name: str) -> SourceSurface | N
         with np.load(path) as z:
             mesh = Mesh(z["vertices"], z["faces"], name, validate=False)
             T = np.asarray(z["T_world_object"], dtype=np.float64)
-    except (OSError, ValueError, KeyError):
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
         return None  # a damaged file is a miss; the next scan rewrites it
     return SourceSurface.linked(mesh, true_vertices, T, "reconstruct")
 

@@ -221,8 +221,8 @@ class FunctionalMapPolicy(_MatchPolicy):
 
     The table-top prior (``upright=5.0, symmetry="upright"``: heights above the table join the
     descriptors and rank the symmetry candidates) was the default until the ablation on the
-    test and validation splits: without it FM passed 19 more of 384 test checks (1 fewer on
-    test, 20 more on validation), so it is now an option a caller passes, not the default
+    test and validation splits: without it FM passed 19 more of their 384 checks (1 more on
+    test, 18 more on validation), so it is now an option a caller passes, not the default
     (``docs/decisions.md``).
     """
 
