@@ -11,7 +11,10 @@ exact-mesh source (``source="model"``), which the perceived source's arrival lef
 the digit, and were re-recorded when the planner began weighting grasps by the centre of mass's
 lever (issue #14, measured on the dev split with the scanned source): the teddy's best grasp
 moved, its fm trial now fails the shake instead of the rotation and its oracle the shake;
-the cable oracle tries 3 grasps instead of 1 before one passes IK. Running
+the cable oracle tries 3 grasps instead of 1 before one passes IK; and re-recorded when the
+ablation removed three grasp stages and FM's table-top prior: only the cpd row moved (its jaws
+no longer widen, so its pads miss the pliers' contacts: no contact error, slip 3.1 → 0.2 mm,
+still the same failure). Running
 the same trials must give the same rows, to the digit: a change that moves any of them changes
 behaviour and must say so, re-recording the file with the reason in its commit.
 """
