@@ -292,7 +292,10 @@ def test_run_json_records_the_code_machine_environment_and_seeds(tmp_path):
     assert (run["trials"], run["trials_run"], run["status"]) == (2, 0, "complete")
     [spec] = run["env_specs"]
     assert spec["id"] == "FMGrasp-v0"
-    assert spec["kwargs"] == {"object": "pliers", "perception": "true", "depth_noise": False}
+    assert spec["kwargs"] == {
+        "object": "pliers", "perception": "true", "depth_noise": False,
+        "source": "reconstruct", "sensor": "ideal",
+    }  # fmt: skip
     # A resumed folder keeps the earlier run's record.
     run_trials(specs, tmp_path, perception="true", progress=False, command=["again"])
     run = json.loads((tmp_path / "run.json").read_text())

@@ -39,14 +39,18 @@ def test_a_folder_of_one_source_or_sensor_refuses_trials_of_another(tmp_path):
     from fmgrasp_env.evaluation.runner import _check_same_settings
 
     (tmp_path / "run.json").write_text(
-        json.dumps({"settings": {"perception": "reconstruct", "source": "reconstruct"}})
+        json.dumps({"perception": "reconstruct", "source": "reconstruct", "earlier": []})
     )
     _check_same_settings(tmp_path, perception="reconstruct", source="reconstruct", sensor="ideal")
     with pytest.raises(InvalidParameterError, match="holds trials run with source 'reconstruct'"):
         _check_same_settings(tmp_path, perception="reconstruct", source="model", sensor="ideal")
     with pytest.raises(InvalidParameterError, match="sensor 'ideal'; this run asks for 'd435'"):
-        _check_same_settings(tmp_path, perception="reconstruct", source="reconstruct", sensor="d435")
+        _check_same_settings(
+            tmp_path, perception="reconstruct", source="reconstruct", sensor="d435"
+        )
     # A record from before the source setting existed holds exact-source trials.
-    (tmp_path / "run.json").write_text(json.dumps({"settings": {"perception": "reconstruct"}}))
+    (tmp_path / "run.json").write_text(json.dumps({"perception": "reconstruct"}))
     with pytest.raises(InvalidParameterError, match="source 'model'"):
-        _check_same_settings(tmp_path, perception="reconstruct", source="reconstruct", sensor="ideal")
+        _check_same_settings(
+            tmp_path, perception="reconstruct", source="reconstruct", sensor="ideal"
+        )

@@ -403,9 +403,12 @@ def _check_same_settings(out: Path, **settings: str) -> None:
 
     path = out / "run.json"
     try:
-        earlier = json.loads(path.read_text(encoding="utf-8")).get("settings", {})
-    except (OSError, ValueError, AttributeError):
+        earlier = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
         return  # no readable record: nothing to compare with
+    if not isinstance(earlier, dict):
+        return
+    # run_record puts the settings at the top level of the latest record.
     for name, value in settings.items():
         before = earlier.get(name, _LEGACY_SETTINGS[name])
         if before != value:
