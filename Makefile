@@ -48,6 +48,7 @@ wheel-check: setup
 bench: $(BENCH_STAMP)
 	$(PY) benchmarks/correspondence.py
 	$(PY) benchmarks/simulation.py
+	OMP_NUM_THREADS=1 $(PY) benchmarks/perception.py
 
 clean:
 	rm -rf build dist *.egg-info .pytest_cache .mypy_cache .ruff_cache
