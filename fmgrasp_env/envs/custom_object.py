@@ -235,28 +235,8 @@ class CustomObject:
     def target(self) -> dataset.ObjectConfig:
         """The target as a one-part dataset object (rested on the table, hull files on disk)."""
         if self._target is None or not _written(self._target):
-            folder = self._files.path
-            hull_paths = []
-            for j, (hv, hf) in enumerate(self._hulls):
-                p = folder / f"hull_{j:02d}.obj"
-                dataset.write_obj(p, hv, hf, f"custom hull {j}")
-                hull_paths.append(p)
-            mesh_path = folder / "target.obj"
-            self.mesh.save(mesh_path)
-            n = self.mesh.n_vertices
-            self._target = dataset.ObjectConfig(
-                family="custom",
-                config=-1,
-                mesh=self.mesh,
-                labels=np.zeros(n, dtype=np.int64),
-                part_names=("object",),
-                default_region="object",
-                mass=self.mass,
-                friction=self.friction,
-                magnitude=float("nan"),
-                params=np.zeros(0),
-                mesh_path=mesh_path,
-                hull_paths=tuple(hull_paths),
+            self._target = self._write(
+                self._files.path, "target", self.mesh, self._hulls, config=-1, parts=None
             )
         return self._target
 
@@ -265,35 +245,49 @@ class CustomObject:
         self._files.close()
 
     def source_object(self) -> dataset.ObjectConfig:
-        """The rested source as a one-part dataset object with hull files (what a scan places
-        on the table); its hulls are computed once."""
+        """The rested source as a dataset object with hull files (what a scan places on the
+        table), labelled when a part-label file was given; its hulls are computed once."""
         if self._source_object is None:
             self._source_hulls = dataset.convex_decomposition(self.rested_source)
         if self._source_object is None or not _written(self._source_object):
-            folder = self._files.subdir("source")
-            hull_paths = []
-            for j, (hv, hf) in enumerate(self._source_hulls):
-                p = folder / f"hull_{j:02d}.obj"
-                dataset.write_obj(p, hv, hf, f"custom source hull {j}")
-                hull_paths.append(p)
-            mesh_path = folder / "source.obj"
-            self.rested_source.save(mesh_path)
-            n = self.rested_source.n_vertices
-            self._source_object = dataset.ObjectConfig(
-                family="custom",
-                config=0,
-                mesh=self.rested_source,
-                labels=np.zeros(n, dtype=np.int64) if self.parts is None else self.parts.labels,
-                part_names=("object",) if self.parts is None else self.parts.names,
-                default_region="object" if self.parts is None else self.parts.default,
-                mass=self.mass,
-                friction=self.friction,
-                magnitude=0.0,
-                params=np.zeros(0),
-                mesh_path=mesh_path,
-                hull_paths=tuple(hull_paths),
-            )
+            self._source_object = self._write(
+                self._files.subdir("source"), "source", self.rested_source,
+                self._source_hulls, config=0, parts=self.parts,
+            )  # fmt: skip
         return self._source_object
+
+    def _write(
+        self,
+        folder: Path,
+        what: str,
+        mesh: Mesh,
+        hulls: list[tuple[np.ndarray, np.ndarray]],
+        *,
+        config: int,
+        parts: PartLabels | None,
+    ) -> dataset.ObjectConfig:
+        """Write ``mesh`` and its hulls to ``folder``: the object MuJoCo loads from them."""
+        hull_paths = []
+        for j, (hv, hf) in enumerate(hulls):
+            path = folder / f"hull_{j:02d}.obj"
+            dataset.write_obj(path, hv, hf, f"custom {what} hull {j}")
+            hull_paths.append(path)
+        mesh_path = folder / f"{what}.obj"
+        mesh.save(mesh_path)
+        return dataset.ObjectConfig(
+            family="custom",
+            config=config,
+            mesh=mesh,
+            labels=np.zeros(mesh.n_vertices, dtype=np.int64) if parts is None else parts.labels,
+            part_names=("object",) if parts is None else parts.names,
+            default_region="object" if parts is None else parts.default,
+            mass=self.mass,
+            friction=self.friction,
+            magnitude=float("nan") if config < 0 else 0.0,
+            params=np.zeros(0),
+            mesh_path=mesh_path,
+            hull_paths=tuple(hull_paths),
+        )
 
     def grasp_model(
         self,
