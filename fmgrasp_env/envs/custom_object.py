@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -34,8 +33,9 @@ from correspondence import Mesh, read_map
 from fmgrasp_env.assets import dataset
 from fmgrasp_env.caching import LRUCache, array_digest
 from fmgrasp_env.envs.scratch import ScratchDir
+from fmgrasp_env.envs.source_model import region_point, surface_grasp_model
 from fmgrasp_env.errors import InvalidParameterError
-from fmgrasp_env.grasping.grasp_model import GraspModel, build_region_grasp_model
+from fmgrasp_env.grasping.grasp_model import GraspModel
 from fmgrasp_env.perception.model_scan import SourceSurface, source_surface
 
 __all__ = ["SIZE_RANGE", "CustomObject", "PartLabels", "check_object_size", "read_part_labels"]
@@ -54,23 +54,6 @@ def _rest_on_table(vertices: np.ndarray) -> np.ndarray:
     v[:, :2] -= v[:, :2].mean(axis=0)
     v[:, 2] -= v[:, 2].min()
     return v
-
-
-def _point(region: object) -> np.ndarray:
-    """A region selector that is neither a name nor a cluster id, as floats (shape unchecked:
-    :func:`~fmgrasp_env.grasping.regions.select_region` refuses a point that is not 3-D).
-
-    Raises:
-        RegionError: it holds anything but numbers.
-    """
-    from fmgrasp_env.errors import RegionError
-
-    try:
-        return np.asarray(region, dtype=np.float64).reshape(-1)
-    except (TypeError, ValueError):
-        raise RegionError(
-            f"region {region!r} is neither a part name, a cluster id nor a 3D point"
-        ) from None
 
 
 def _written(obj: dataset.ObjectConfig) -> bool:
@@ -326,7 +309,7 @@ class CustomObject:
             )
         if not isinstance(region, str | int | np.integer):
             # A point in the file's frame, moved with the source when it was rested.
-            point = _point(region)
+            point = region_point(region)
             region = point + self._source_shift if point.shape == (3,) else point
         key = array_digest(
             np.asarray(region), n_regions, np.asarray(T_world_source, dtype=float), source,
@@ -340,21 +323,14 @@ class CustomObject:
                 else SimpleNamespace(mesh=self.rested_source)
             )
             surface = source_surface(obj, source, T_world_model=T_world_source, noise=noise)
-            seen = SimpleNamespace(mesh=surface.mesh)
-            if self.parts is not None:
-                seen = SimpleNamespace(
-                    mesh=surface.mesh,
-                    labels=surface.carry_labels(self.parts.labels),
-                    part_names=self.parts.names,
-                    default_region=self.parts.default,
-                )
-            from fmgrasp_env.envs.grasp_env import WEIGHT_BY_COM
-
-            gm = build_region_grasp_model(
-                seen, region, n_regions=n_regions, seed=0,
-                T_world_object=surface.T_world_object, weight_by_com=WEIGHT_BY_COM,
+            parts = self.parts
+            gm = surface_grasp_model(
+                surface, region, n_regions=n_regions, seed=0, name="custom",
+                labels=None if parts is None else parts.labels,
+                part_names=() if parts is None else parts.names,
+                default_region="" if parts is None else parts.default,
             )  # fmt: skip
-            return replace(gm, region_name=f"custom: {gm.region_name}"), surface
+            return gm, surface
 
         return self._grasp_models.get("grasp_model", key, plan)
 

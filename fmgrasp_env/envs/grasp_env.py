@@ -34,7 +34,6 @@ import shutil
 import time
 from dataclasses import replace
 from pathlib import Path
-from types import SimpleNamespace
 from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
@@ -56,10 +55,11 @@ from fmgrasp_env.envs.failures import describe, physics_failure, trial_errors
 from fmgrasp_env.envs.reachability import grasp_reachable
 from fmgrasp_env.envs.rendering import DEFAULT_CAMERA, RENDER_MODES, EnvRenderer, check_view
 from fmgrasp_env.envs.scratch import ScratchDir, forget_compiled_files
+from fmgrasp_env.envs.source_model import region_point, surface_grasp_model
 from fmgrasp_env.envs.task import GraspTask
 from fmgrasp_env.errors import FMGraspError, UnknownObjectError
 from fmgrasp_env.frames import transform_points
-from fmgrasp_env.grasping.grasp_model import GraspModel, build_region_grasp_model
+from fmgrasp_env.grasping.grasp_model import GraspModel
 from fmgrasp_env.perception.cloud import sample_surface
 from fmgrasp_env.perception.model_scan import SOURCE_MODES, SourceSurface, source_surface
 from fmgrasp_env.sim.gripper import PG70
@@ -88,12 +88,6 @@ PERCEPTION_MODES = ("reconstruct", "true")
 TESTS = ("lift", "rotation", "shake", "part")
 #: Reward weight of each test in :data:`TESTS` (so the reward counts the tests passed).
 REWARD_WEIGHTS = (1.0, 1.0, 1.0, 1.0)
-#: The source grasp models weight the LoCoMo ranking by the centre of mass's lever
-#: (:func:`~fmgrasp_env.grasping.grasp_model.build_grasp_model`): among grasps of similar score
-#: the short lever holds in the shake. Measured on the dev split with the scanned source: the
-#: pipe's shake 2 → 11 of 12 trials (fm and oracle), no other family changed
-#: (``docs/decisions.md``).
-WEIGHT_BY_COM = True
 #: k-means clusters of the source segmentation (the paper's N_C).
 N_REGIONS = 7
 #: Points in each observation.
@@ -134,17 +128,11 @@ def _dataset_grasp_model(
     and its grasps planned (cached per process); part labels reach a scan by nearest vertices."""
     obj = dataset.load_object(family, 0)
     surface = source_surface(obj, source, T_world_model=_source_pose(), noise=noise)
-    seen = SimpleNamespace(
-        mesh=surface.mesh,
-        labels=surface.carry_labels(obj.labels),
-        part_names=obj.part_names,
-        default_region=obj.default_region,
-    )
-    gm = build_region_grasp_model(
-        seen, region, n_regions=n_regions, seed=seed, T_world_object=surface.T_world_object,
-        weight_by_com=WEIGHT_BY_COM,
+    gm = surface_grasp_model(
+        surface, region, n_regions=n_regions, seed=seed, name=family, labels=obj.labels,
+        part_names=obj.part_names, default_region=obj.default_region,
     )  # fmt: skip
-    return replace(gm, region_name=f"{family}: {gm.region_name}"), surface
+    return gm, surface
 
 
 def _sensor_noise(sensor: str, depth_noise: bool) -> Any:
@@ -387,9 +375,7 @@ class FMGraspEnv(gym.Env):
         fam = dataset.family(self.family)
         region = fam.default_region if self.region is None else self.region
         if isinstance(region, np.ndarray | list | tuple):
-            from fmgrasp_env.envs.custom_object import _point
-
-            region = tuple(float(x) for x in _point(region))
+            region = tuple(float(x) for x in region_point(region))
         return _dataset_grasp_model(self.family, region, self.n_regions, 0, self.source, noise)
 
     def reset(

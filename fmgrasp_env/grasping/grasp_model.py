@@ -212,7 +212,7 @@ def build_grasp_model(
             with the mesh's uniform-density centre of mass (see ``LoCoMoParams.com_scale``).
             Off by default here: on the exact C0 meshes the weighting prefers pinching the
             cable's plug end to end, which turns in the pads. The environment turns it on
-            (:data:`fmgrasp_env.envs.grasp_env.WEIGHT_BY_COM`): on the scanned source the
+            (:data:`fmgrasp_env.envs.source_model.WEIGHT_BY_COM`): on the scanned source the
             unweighted ranking takes the far side of a hand-wheel's rim, which turns in the
             shake (``docs/decisions.md``).
         region_margin: contacts are chosen at least this far (m) from the rest of the surface,
