@@ -16,6 +16,7 @@ __all__ = [
     "DepthNoise",
     "DepthView",
     "backproject",
+    "camera_points",
     "intrinsics",
     "noisy_depth",
     "sensor_model",
@@ -174,10 +175,15 @@ def backproject(
     z = depth[::stride, ::stride].astype(np.float64)
     ok = np.isfinite(z) & (z > min_depth) & (z < max_depth)
     z, u, v = z[ok], u[ok], v[ok]
-    x_cam = (u + 0.5 - K[0, 2]) / K[0, 0] * z
-    y_cam = -(v + 0.5 - K[1, 2]) / K[1, 1] * z  # rows go down, camera y goes up
-    p_cam = np.stack([x_cam, y_cam, -z], axis=1)
-    return p_cam @ T_world_cam[:3, :3].T + T_world_cam[:3, 3]
+    return camera_points(u, v, z, K) @ T_world_cam[:3, :3].T + T_world_cam[:3, 3]
+
+
+def camera_points(u: np.ndarray, v: np.ndarray, z: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """``(..., 3)`` camera-frame points of pixels (column ``u``, row ``v``, depth ``z``, m):
+    MuJoCo's camera frame (x right, y up, looking along −z); pixel centres at +0.5."""
+    x = (u + 0.5 - K[0, 2]) / K[0, 0] * z
+    y = -(v + 0.5 - K[1, 2]) / K[1, 1] * z  # rows go down, camera y goes up
+    return np.stack([x, y, -z], axis=-1)
 
 
 def noisy_depth(
@@ -248,9 +254,7 @@ def _incidence_cos(z: np.ndarray, K: np.ndarray) -> np.ndarray:
     estimated from the depth image's neighbours (camera frame)."""
     h, w = z.shape
     v, u = np.mgrid[0:h, 0:w]
-    x = (u + 0.5 - K[0, 2]) / K[0, 0] * z
-    y = -(v + 0.5 - K[1, 2]) / K[1, 1] * z
-    P = np.stack([x, y, -z], axis=-1)
+    P = camera_points(u, v, z, K)
     Pu = np.gradient(P, axis=1)
     Pv = np.gradient(P, axis=0)
     n = np.cross(Pu, Pv)

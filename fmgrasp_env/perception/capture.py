@@ -21,7 +21,7 @@ import numpy as np
 
 from correspondence.mesh import Mesh
 from fmgrasp_env.errors import PerceptionError
-from fmgrasp_env.perception.camera import DepthView, backproject
+from fmgrasp_env.perception.camera import DepthView, backproject, camera_points
 from fmgrasp_env.perception.cloud import crop_to_workspace
 from fmgrasp_env.perception.reconstruct import ReconstructionParams, reconstruct_surface
 from fmgrasp_env.perception.views import CaptureParams, capture_views, view_targets
@@ -107,12 +107,14 @@ def capture_and_reconstruct(
     fusion = reconstruction.fusion
     if fusion == "auto":
         fusion = "points" if capture.noise.is_ideal or rng is None else "tsdf"
-    stitch = _tsdf if fusion == "tsdf" else _stitch
-    points, eyes = stitch(
-        views, capture, centre=centre, table=table, radius=radius,
-        height=reconstruction.workspace_height, bounds=bounds,
-        voxel=reconstruction.voxel_size, truncation=reconstruction.tsdf_truncation,
-    )  # fmt: skip
+    crop = _Crop(centre, table, radius, reconstruction.workspace_height, bounds)
+    if fusion == "tsdf":
+        points, eyes = _tsdf(
+            views, capture, crop, voxel=reconstruction.voxel_size,
+            truncation=reconstruction.tsdf_truncation,
+        )  # fmt: skip
+    else:
+        points, eyes = _stitch(views, capture, crop)
     mesh, cloud, normals = reconstruct_surface(
         points, eyes, table_height=table, target_world=centre,
         params=dataclasses.replace(reconstruction, workspace_radius=radius),
@@ -145,29 +147,47 @@ def _aim(
     return targets, bounds
 
 
+class _Crop(NamedTuple):
+    """The part of the workspace kept from the views: the box ``bounds`` (an object outline
+    grown by a margin), or else a disc of ``radius`` around ``centre`` from the table up to
+    ``height`` above it; world frame, m."""
+
+    centre: np.ndarray
+    table: float
+    radius: float
+    height: float
+    bounds: tuple[np.ndarray, np.ndarray] | None
+
+    def mask(self, points: np.ndarray) -> np.ndarray:
+        """Which of the ``(..., 3)`` points lie in the crop."""
+        if self.bounds is not None:
+            return np.all((points >= self.bounds[0]) & (points <= self.bounds[1]), axis=-1)
+        flat = crop_to_workspace(
+            points.reshape(-1, 3), self.centre, table_height=self.table, radius=self.radius,
+            height=self.height,
+        )  # fmt: skip
+        return flat.reshape(points.shape[:-1])
+
+    def box(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(lo (3,), hi (3,))`` the crop's bounding box."""
+        if self.bounds is not None:
+            return self.bounds
+        c, r = self.centre, self.radius
+        return np.r_[c[:2] - r, self.table - 0.05], np.r_[c[:2] + r, self.table + self.height]
+
+
 def _stitch(
-    views: tuple[DepthView, ...],
-    capture: CaptureParams,
-    *,
-    centre: np.ndarray,
-    table: float,
-    radius: float,
-    height: float,
-    bounds: tuple[np.ndarray, np.ndarray] | None,
-    **_: float,
+    views: tuple[DepthView, ...], capture: CaptureParams, crop: _Crop
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Back-projected, cropped points ``(k, 3)`` of all views and the eye ``(k, 3)`` that saw
-    each, m (the crop box ``bounds``, or else a disc of ``radius`` around ``centre``)."""
+    """Back-projected points ``(k, 3)`` of all views inside the crop and the eye ``(k, 3)``
+    that saw each, m."""
     pts, eyes = [], []
     for v in views:
         p = backproject(
             v.depth, v.K, v.T_world_cam, min_depth=capture.min_depth,
             max_depth=capture.max_depth, stride=capture.pixel_stride,
         )  # fmt: skip
-        if bounds is None:
-            p = p[crop_to_workspace(p, centre, table_height=table, radius=radius, height=height)]
-        else:
-            p = p[np.all((p >= bounds[0]) & (p <= bounds[1]), axis=1)]
+        p = p[crop.mask(p)]
         pts.append(p)
         eyes.append(np.broadcast_to(v.T_world_cam[:3, 3], p.shape))
     return np.concatenate(pts), np.concatenate(eyes)
@@ -176,30 +196,21 @@ def _stitch(
 def _tsdf(
     views: tuple[DepthView, ...],
     capture: CaptureParams,
+    crop: _Crop,
     *,
-    centre: np.ndarray,
-    table: float,
-    radius: float,
-    height: float,
-    bounds: tuple[np.ndarray, np.ndarray] | None,
     voxel: float,
     truncation: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The views fused in a TSDF grid: its zero-crossing points ``(k, 3)`` and, standing in
     for the eye of each, the point moved 0.1 m along its outward TSDF normal, m.
 
-    Pixels outside the crop (the box ``bounds``, or the disc of ``radius`` around ``centre``)
-    are left out of the integration, so the robot's own links and far parts of the table do
-    not enter the volume.
+    Pixels outside the crop are left out of the integration, so the robot's own links and far
+    parts of the table do not enter the volume.
     """
     import open3d as o3d
 
     integration = o3d.pipelines.integration
-    if bounds is None:
-        lo = np.r_[centre[:2] - radius, table - 0.05]
-        hi = np.r_[centre[:2] + radius, table + height]
-    else:
-        lo, hi = bounds
+    lo, hi = crop.box()
     # A uniform grid over the crop (open3d 0.19's ScalableTSDFVolume extracts nothing from
     # float depth here). It costs about 50 bytes a cell, so a large crop gets coarser cells:
     # at most TSDF_RESOLUTION³ (2.5 mm for a 0.4 m box, about 200 MB).
@@ -217,14 +228,10 @@ def _tsdf(
         h, w = v.depth.shape
         depth = np.nan_to_num(v.depth.astype(np.float32), nan=0.0, posinf=0.0)
         depth[(depth < capture.min_depth) | (depth > capture.max_depth)] = 0.0
-        world = _pixel_points(depth, v.K, v.T_world_cam)
-        if bounds is None:
-            inside = crop_to_workspace(
-                world.reshape(-1, 3), centre, table_height=table, radius=radius, height=height
-            ).reshape(h, w)
-        else:
-            inside = np.all((world >= bounds[0]) & (world <= bounds[1]), axis=-1)
-        depth[~inside] = 0.0
+        rows, cols = np.mgrid[0:h, 0:w]
+        world = camera_points(cols, rows, depth.astype(np.float64), v.K)
+        world = world @ v.T_world_cam[:3, :3].T + v.T_world_cam[:3, 3]
+        depth[~crop.mask(world)] = 0.0
         K = v.K
         # Our pixel centres are at +0.5 (backproject); open3d's at the integer index.
         intrinsic = o3d.camera.PinholeCameraIntrinsic(
@@ -244,17 +251,6 @@ def _tsdf(
         return points, points.copy()
     normals = np.asarray(pcd.normals, dtype=np.float64)
     return points, points + 0.1 * normals
-
-
-def _pixel_points(depth: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray) -> np.ndarray:
-    """``(h, w, 3)`` world point of every pixel of ``depth`` (0 depth gives the eye), m."""
-    h, w = depth.shape
-    v, u = np.mgrid[0:h, 0:w]
-    z = depth.astype(np.float64)
-    x = (u + 0.5 - K[0, 2]) / K[0, 0] * z
-    y = -(v + 0.5 - K[1, 2]) / K[1, 1] * z
-    p = np.stack([x, y, -z], axis=-1)
-    return p @ T_world_cam[:3, :3].T + T_world_cam[:3, 3]
 
 
 def object_points(scene: Scene) -> np.ndarray:
