@@ -213,10 +213,7 @@ def _ablate(args: argparse.Namespace) -> int:
         for split in args.splits
     }
     for split_specs in specs.values():  # every mistake before anything runs
-        check_run(
-            split_specs, jobs=args.jobs, perception=args.perception, ray_address=args.ray,
-            source=args.source, sensor=args.sensor,
-        )  # fmt: skip
+        check_run(split_specs, jobs=args.jobs, **_run_settings(args))
     out = writable_dir(args.out, "--out")
     t0 = time.perf_counter()
     rows = {}
@@ -226,14 +223,11 @@ def _ablate(args: argparse.Namespace) -> int:
             split_specs,
             out / split,
             jobs=args.jobs,
-            ray_address=args.ray,
-            perception=args.perception,
-            source=args.source,
-            sensor=args.sensor,
             video_dir=args.video,
             video_failures=args.video_failures,
             command=args.command_line,
             split=split,
+            **_run_settings(args),
         )
     csv_path, md_path = write_ablation(rows, variants, out)
     print(md_path.read_text(encoding="utf-8"))
@@ -295,6 +289,16 @@ def _check_objects(objects) -> None:
     _check_choices("object", objects, (*dataset.FAMILIES, *dataset.VALIDATION_FAMILIES))
 
 
+def _run_settings(args: argparse.Namespace) -> dict[str, Any]:
+    """The run-level settings ``check_run`` and ``run_trials`` share (from the common options)."""
+    return {
+        "perception": args.perception,
+        "source": args.source,
+        "sensor": args.sensor,
+        "ray_address": args.ray,
+    }
+
+
 def _run_and_report(args: argparse.Namespace, specs, *, sweep: bool) -> int:
     import time
 
@@ -305,10 +309,7 @@ def _run_and_report(args: argparse.Namespace, specs, *, sweep: bool) -> int:
     from fmgrasp_env.evaluation.runner import check_run, run_trials
 
     # Every mistake before anything is written or run.
-    check_run(
-        specs, jobs=args.jobs, perception=args.perception, ray_address=args.ray,
-        source=args.source, sensor=args.sensor,
-    )  # fmt: skip
+    check_run(specs, jobs=args.jobs, **_run_settings(args))
     out = writable_dir(args.out, "--out")
     if args.video is not None:
         writable_dir(args.video, "--video")
@@ -319,14 +320,11 @@ def _run_and_report(args: argparse.Namespace, specs, *, sweep: bool) -> int:
             specs,
             out,
             jobs=args.jobs,
-            ray_address=args.ray,
-            perception=args.perception,
             video_dir=args.video,
             video_failures=args.video_failures,
             command=args.command_line,
             split=getattr(args, "split", None),
-            source=args.source,
-            sensor=args.sensor,
+            **_run_settings(args),
         )
         write_table(rows, out / "table.md")
         plots = write_plots(rows, out)
