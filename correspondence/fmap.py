@@ -28,10 +28,12 @@ from correspondence.errors import InvalidOptionError
 __all__ = [
     "FMapProblem",
     "FMapWeights",
+    "SideOperators",
     "build_problem",
     "fmap_energy",
     "orientation_operators",
     "resolvent_mask",
+    "side_operators",
     "solve_fmap",
     "truncate_problem",
 ]
@@ -147,6 +149,49 @@ def _multiplication_operators(
     return ops.reshape(p, k, k)
 
 
+class SideOperators(NamedTuple):
+    """One shape's share of an :class:`FMapProblem`: it depends on that shape alone, so a source
+    matched to many targets computes it once."""
+
+    coefficients: np.ndarray
+    """``(k, p)`` descriptor coefficients ``Φᵀ M F``."""
+    multiplication: np.ndarray
+    """``(q, k, k)`` multiplication operators of every ``op_step``-th descriptor."""
+    orientation: np.ndarray
+    """``(q, k, k)`` orientation operators of the same descriptors, or ``(0, k, k)``."""
+
+
+def side_operators(
+    evecs: np.ndarray,
+    mass: np.ndarray,
+    descriptors: np.ndarray,
+    k: int,
+    *,
+    op_step: int = 5,
+    geometry: tuple[np.ndarray, np.ndarray] | None = None,
+) -> SideOperators:
+    """One shape's reduced operators in its first ``k`` eigenfunctions.
+
+    Args:
+        evecs, mass: the shape's spectrum, ``(n, >= k)`` and ``(n,)``.
+        descriptors: ``(n, p)`` L²-normalised descriptors.
+        k: basis size.
+        op_step: every ``op_step``-th descriptor gets commutativity / orientation operators.
+        geometry: ``(vertices, faces)`` for the orientation operators (None: no orientation).
+    """
+    Phi = evecs[:, :k]
+    sub = np.arange(0, descriptors.shape[1], max(op_step, 1))
+    if geometry is None:
+        orient = np.zeros((0, k, k))
+    else:
+        orient = orientation_operators(geometry[0], geometry[1], Phi, descriptors[:, sub])
+    return SideOperators(
+        Phi.T @ (mass[:, None] * descriptors),
+        _multiplication_operators(Phi, mass, descriptors[:, sub]),
+        orient,
+    )
+
+
 def build_problem(
     *,
     evals_s: np.ndarray,
@@ -163,6 +208,7 @@ def build_problem(
     orientation: str = "preserving",
     geometry_s: tuple[np.ndarray, np.ndarray] | None = None,
     geometry_t: tuple[np.ndarray, np.ndarray] | None = None,
+    source_side: SideOperators | None = None,
 ) -> FMapProblem:
     """Assemble the reduced operators of the energy.
 
@@ -177,26 +223,39 @@ def build_problem(
         orientation: ``"preserving"``, ``"reversing"`` or ``"none"``.
         geometry_s: ``(vertices, faces)`` of the source, needed for the orientation term.
         geometry_t: ``(vertices, faces)`` of the target.
+        source_side: the source's :func:`side_operators` for these arguments if already known
+            (with orientation operators unless ``orientation`` is ``"none"``).
     """
     valid = ("preserving", "reversing", "none")
     if orientation not in valid:
         raise InvalidOptionError(f"orientation {orientation!r} unknown; valid: {', '.join(valid)}")
-    Phi_s, Phi_t = evecs_s[:, :k_s], evecs_t[:, :k_t]
-    A = Phi_s.T @ (mass_s[:, None] * descr_s)
-    B = Phi_t.T @ (mass_t[:, None] * descr_t)
-    sub = np.arange(0, descr_s.shape[1], max(op_step, 1))
-    D_s = _multiplication_operators(Phi_s, mass_s, descr_s[:, sub])
-    D_t = _multiplication_operators(Phi_t, mass_t, descr_t[:, sub])
-    if orientation == "none" or geometry_s is None or geometry_t is None:
-        O_s = np.zeros((0, k_s, k_s))
-        O_t = np.zeros((0, k_t, k_t))
-    else:
-        O_s = orientation_operators(geometry_s[0], geometry_s[1], Phi_s, descr_s[:, sub])
-        O_t = orientation_operators(geometry_t[0], geometry_t[1], Phi_t, descr_t[:, sub])
-        if orientation == "reversing":
-            O_t = -O_t
+    oriented = orientation != "none" and geometry_s is not None and geometry_t is not None
+    if source_side is None:
+        source_side = side_operators(
+            evecs_s,
+            mass_s,
+            descr_s,
+            k_s,
+            op_step=op_step,
+            geometry=geometry_s if oriented else None,
+        )
+    target_side = side_operators(
+        evecs_t, mass_t, descr_t, k_t, op_step=op_step, geometry=geometry_t if oriented else None
+    )
+    O_s = source_side.orientation if oriented else np.zeros((0, k_s, k_s))
+    O_t = target_side.orientation
+    if orientation == "reversing":
+        O_t = -O_t
     mask = resolvent_mask(evals_s[:k_s], evals_t[:k_t])
-    return FMapProblem(A, B, mask, D_s, D_t, O_s, O_t)
+    return FMapProblem(
+        source_side.coefficients,
+        target_side.coefficients,
+        mask,
+        source_side.multiplication,
+        target_side.multiplication,
+        O_s,
+        O_t,
+    )
 
 
 def truncate_problem(

@@ -4,18 +4,24 @@ Stages (each timed in ``Correspondence.timings``):
 
 1. ``spectrum_source`` / ``spectrum_target``: 100 eigenpairs of the cotangent Laplacian with
    barycentric lumped mass (tufted robust Laplacian for non-manifold meshes), cached per mesh;
-2. ``descriptors``: 50 WKS energies + 16 HKS times (+ landmark heat kernels if given);
-3. ``operators`` / ``optimise``: the energy of :mod:`correspondence.fmap` in a 20- and a
+2. ``source_side``: the source's descriptors and operators (below), computed once per source
+   surface and options and then reused (``_source_side``), so it costs nothing on the second
+   target of one source;
+3. ``descriptors``: 50 WKS energies + 16 HKS times (+ landmark heat kernels if given);
+4. ``operators`` / ``optimise``: the energy of :mod:`correspondence.fmap` in a 20- and a
    30-function basis (two starts), L-BFGS-B with the analytic gradient;
-4. ``symmetry``: each start's ``C`` composed with the sign patterns of the first 3 source
+5. ``symmetry``: each start's ``C`` composed with the sign patterns of the first 3 source
    eigenfunctions (source self-symmetries), each briefly refined, ranked by
    :mod:`correspondence.symmetry`;
-5. ``refine``: bijective ZoomOut to 100 functions on ~1000 voxel-sampled vertices per side,
-   then full-resolution maps in both directions. The default was chosen by measurement on the
-   dataset pairs: one-directional ZoomOut left the cable at 0.026 mean error (cross-sections
-   twisted along the cord), the bijective variant at 0.003-0.007, at similar cost;
-6. ``select``: of the refined starts, the map whose ``C`` commutes best with the two
-   Laplacians (:func:`laplacian_commutativity`) is returned.
+6. ``refine``: bijective ZoomOut of each start to 100 functions on ~1000 voxel-sampled
+   vertices per side. The default was chosen by measurement on the dataset pairs:
+   one-directional ZoomOut left the cable at 0.026 mean error (cross-sections twisted along
+   the cord), the bijective variant at 0.003-0.007, at similar cost;
+7. ``select``: of the refined starts, the one whose ``C`` commutes best with the two
+   Laplacians (:func:`laplacian_commutativity`);
+8. ``polish``: ``n_full`` bijective iterations on every vertex of both shapes for the chosen
+   start, whose last matches are the returned maps in both directions (each iteration's two
+   directions share one matrix product, :func:`~correspondence.pointwise.nearest_both_ways`).
 
 Why two starts: no single basis size suits every pair (a small basis separates two similar
 parts that a larger one swaps, and slides a small feature that the larger one pins); the
@@ -24,6 +30,7 @@ commutativity of the refined map tells which start did better (``docs/decisions.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -31,7 +38,14 @@ import numpy as np
 from correspondence.descriptors import hks, normalize_descriptors, wks
 from correspondence.eigensolvers import EIGENSOLVERS
 from correspondence.errors import InvalidOptionError
-from correspondence.fmap import FMapWeights, build_problem, solve_fmap, truncate_problem
+from correspondence.fmap import (
+    FMapWeights,
+    SideOperators,
+    build_problem,
+    side_operators,
+    solve_fmap,
+    truncate_problem,
+)
 from correspondence.laplacian import Spectrum, mesh_spectrum
 from correspondence.mesh import Mesh
 from correspondence.pointwise import fmap_to_pointwise, voxel_sample
@@ -45,6 +59,7 @@ from correspondence.refine import (
     zoomout,
 )
 from correspondence.result import Correspondence, Timer
+from correspondence.spectrum_cache import intrinsic_key
 from correspondence.symmetry import (
     SYMMETRY_CRITERIA,
     choose_candidate,
@@ -91,6 +106,10 @@ class FMOptions:
     """One of :data:`~correspondence.refine.REFINEMENTS`."""
     zoomout_step: int = 5
     """Basis increment per ZoomOut iteration."""
+    probe_step: int = 10
+    """Basis increment per ZoomOut iteration of the symmetry probes (they only rank the
+    candidates: steps of 10 to ``k_probe`` ranked the dev pairs as well as steps of 5, for a
+    third of the stage's time, ``docs/decisions.md``)."""
     symmetry: str = "extrinsic"
     """How candidate maps composed with source self-symmetries are ranked; one of
     :data:`~correspondence.symmetry.SYMMETRY_CRITERIA` (``"off"`` keeps the energy minimiser)."""
@@ -196,6 +215,45 @@ def _descriptors(spec: Spectrum, opts: FMOptions, landmarks: np.ndarray | None) 
             weights = np.exp(-lam * t)
             parts.append(spec.evecs @ (weights[:, None] * spec.evecs[landmarks].T))
     return normalize_descriptors(np.concatenate(parts, axis=1), spec.mass)
+
+
+#: Source descriptors and operators of recent sources, by intrinsic geometry and options (a
+#: grasp model's source is matched to every trial's target; its side of the problem is the
+#: same each time). Bounded like the spectrum cache.
+_SOURCE_SIDES: OrderedDict[str, tuple[np.ndarray, SideOperators]] = OrderedDict()
+_SOURCE_SIDES_MAX = 8
+
+
+def _source_side(
+    source: Mesh, src: Spectrum, opts: FMOptions, k: int, oriented: bool
+) -> tuple[np.ndarray, SideOperators]:
+    """The source's descriptors and :func:`~correspondence.fmap.side_operators`, computed once
+    per surface and options (in ``source.cache``, and process-wide by intrinsic geometry when
+    spectra are shared). Everything in them is intrinsic: the orientation operators use the
+    faces' orientation and the metric only."""
+    parts = (
+        "fm_source_side", opts.n_eig, opts.mass, opts.robust, opts.eigensolver,
+        opts.n_wks, opts.n_hks, opts.op_step, k, oriented,
+    )  # fmt: skip
+    local = repr(parts)
+    hit = source.cache.get(local)
+    digest = intrinsic_key(source, *parts) if opts.cache_spectra else ""
+    if hit is None and digest:
+        hit = _SOURCE_SIDES.get(digest)
+    if hit is None:
+        d_s = _descriptors(src, opts, None)
+        geometry = _unit_geometry(source) if oriented else None
+        hit = (
+            d_s,
+            side_operators(src.evecs, src.mass, d_s, k, op_step=opts.op_step, geometry=geometry),
+        )
+    source.cache[local] = hit
+    if digest:
+        _SOURCE_SIDES[digest] = hit
+        _SOURCE_SIDES.move_to_end(digest)
+        while len(_SOURCE_SIDES) > _SOURCE_SIDES_MAX:
+            _SOURCE_SIDES.popitem(last=False)
+    return hit
 
 
 def _with_heights(
@@ -321,7 +379,7 @@ def _disambiguate(
             src,
             tgt,
             k_final=min(opts.k_probe, k_final),
-            step=opts.zoomout_step,
+            step=opts.probe_step,
             target_subset=probe_sub,
             source_subset=src_sub,
             full_result=False,
@@ -362,12 +420,19 @@ def match_fm(source: Mesh, target: Mesh, opts: FMOptions) -> Correspondence:
     timer.lap("spectrum_source")
     tgt = spectrum(target)
     timer.lap("spectrum_target")
-    d_s = _descriptors(src, opts, ls)
+    use_orient = opts.orientation != "none" and not (src.robust or tgt.robust)
+    k_start = max(opts.starts)
+    side: SideOperators | None = None
+    if ls is None and opts.upright <= 0:
+        # Without landmarks or heights the source's side of the problem is its own.
+        d_s, side = _source_side(source, src, opts, k_start, use_orient)
+        timer.lap("source_side")
+    else:
+        d_s = _descriptors(src, opts, ls)
     d_t = _descriptors(tgt, opts, lt)
     if opts.upright > 0:
         d_s, d_t = _with_heights(d_s, d_t, source, target, src, tgt, opts.upright)
     timer.lap("descriptors")
-    use_orient = opts.orientation != "none" and not (src.robust or tgt.robust)
     k_final = min(opts.n_eig, src.evecs.shape[1], tgt.evecs.shape[1])
     sub = None
     if 0 < opts.n_subsample < target.n_vertices:
@@ -387,12 +452,13 @@ def match_fm(source: Mesh, target: Mesh, opts: FMOptions) -> Correspondence:
         mass_t=tgt.mass,
         descr_s=d_s,
         descr_t=d_t,
-        k_s=max(opts.starts),
-        k_t=max(opts.starts),
+        k_s=k_start,
+        k_t=k_start,
         op_step=opts.op_step,
         orientation=opts.orientation if use_orient else "none",
         geometry_s=geometry_s,
         geometry_t=geometry_t,
+        source_side=side,
     )
     timer.lap("operators")
     starts: list[tuple[float, np.ndarray]] = []

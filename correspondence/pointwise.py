@@ -12,6 +12,7 @@ from scipy.spatial import cKDTree
 __all__ = [
     "farthest_point_sampling",
     "fmap_to_pointwise",
+    "nearest_both_ways",
     "nearest_neighbors",
     "pointwise_to_fmap",
     "random_sample",
@@ -57,6 +58,58 @@ def nearest_neighbors(queries: np.ndarray, database: np.ndarray) -> np.ndarray:
         np.matmul(block, db.T, out=scores[: len(block)])
         out[start : start + _BLOCK] = scores[: len(block)].argmin(axis=1)
     return out
+
+
+def nearest_both_ways(
+    mapped: np.ndarray, database: np.ndarray, own: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest neighbours of a map in both directions from one matrix product.
+
+    With ``mapped = Φ_a C`` (the rows of shape ``a`` carried into ``b``'s basis), ``database =
+    Φ_b`` and ``own = Φ_a`` (truncated to ``C``'s rows), the forward match of row ``y`` of ``a``
+    is ``argmin_x ‖mapped_y − database_x‖²`` and the backward match of row ``x`` of ``b``
+    (carried by ``Cᵀ``) is ``argmin_y ‖database_x Cᵀ − own_y‖²``. Both distances share the cross
+    term ``mapped_y · database_x``, so the one score matrix ``‖own_y‖² + ‖database_x‖² −
+    2 mapped_y · database_x`` (one GEMM on rows augmented by two columns) serves both: each
+    argmin ignores the norm that is constant along it. Bijective ZoomOut needs both directions
+    every iteration; this saves one of its two products.
+
+    Args:
+        mapped: ``(n_a, k_b)`` rows of ``a`` mapped into ``b``'s basis.
+        database: ``(n_b, k_b)`` rows of ``b``.
+        own: ``(n_a, k_a)`` rows of ``a`` in its own basis.
+
+    Returns:
+        ``(forward (n_a,), backward (n_b,))`` int64 indices into ``database`` and ``mapped``.
+    """
+    d = mapped.shape[1]
+    db = np.empty((len(database), d + 2), dtype=np.float32)
+    db[:, :d] = database
+    db[:, d] = np.einsum("ij,ij->i", db[:, :d], db[:, :d])
+    db[:, d + 1] = 1.0
+    db[:, :d] *= -2.0
+    q = np.empty((len(mapped), d + 2), dtype=np.float32)
+    q[:, :d] = mapped
+    q[:, d] = 1.0
+    own32 = np.asarray(own, dtype=np.float32)
+    q[:, d + 1] = np.einsum("ij,ij->i", own32, own32)
+    forward = np.empty(len(q), dtype=np.int64)
+    best = np.full(len(db), np.inf, dtype=np.float32)
+    backward = np.zeros(len(db), dtype=np.int64)
+    scores = np.empty((min(_BLOCK, len(q)), len(db)), dtype=np.float32)
+    for start in range(0, len(q), _BLOCK):
+        block = q[start : start + _BLOCK]
+        rows = scores[: len(block)]
+        np.matmul(block, db.T, out=rows)
+        forward[start : start + _BLOCK] = rows.argmin(axis=1)
+        # A column's minimum is cheap along the rows; its position is looked up only where it
+        # beats the blocks before (a column argmin over the whole block is 5x slower).
+        low = rows.min(axis=0)
+        better = np.flatnonzero(low < best)
+        if len(better):
+            best[better] = low[better]
+            backward[better] = start + rows[:, better].argmin(axis=0)
+    return forward, backward
 
 
 def farthest_point_sampling(points: np.ndarray, n_samples: int, *, start: int = 0) -> np.ndarray:

@@ -14,6 +14,7 @@ from correspondence.errors import InvalidOptionError
 from correspondence.laplacian import Spectrum
 from correspondence.pointwise import (
     fmap_to_pointwise,
+    nearest_both_ways,
     nearest_neighbors,
     pointwise_to_fmap,
     subset_pointwise_to_fmap,
@@ -161,6 +162,17 @@ def _land(C_from: np.ndarray, queries: _Sampled, database: _Sampled) -> np.ndarr
     return database.rows[idx]
 
 
+def _land_both(C_ts: np.ndarray, target: _Sampled, source: _Sampled) -> tuple:
+    """``(target_to_source, source_to_target)`` of ``C_ts (k_t, k_s)`` between the two vertex
+    sets, both from one matrix product (:func:`nearest_both_ways`); the same matches as
+    ``_land(C_ts.T, target, source)`` and ``_land(C_ts, source, target)``."""
+    k_t, k_s = C_ts.shape
+    forward, backward = nearest_both_ways(
+        target.basis[:, :k_t] @ C_ts, source.basis[:, :k_s], target.basis[:, :k_t]
+    )
+    return source.rows[forward], target.rows[backward]
+
+
 def grow_bijective(
     C_ts: np.ndarray,
     source: Spectrum,
@@ -168,7 +180,7 @@ def grow_bijective(
     *,
     k_final: int | None = None,
     step: int = 5,
-    n_final: int = 2,
+    n_final: int = 0,
     target_subset: np.ndarray | None = None,
     source_subset: np.ndarray | None = None,
     sample_to_sample: bool = False,
@@ -192,7 +204,10 @@ def grow_bijective(
         target: target spectrum.
         k_final: final basis size (default all available).
         step: basis increment per iteration.
-        n_final: iterations at ``k_final`` on the subsets, landing on every vertex.
+        n_final: extra iterations at ``k_final`` on the subsets, landing on every vertex
+            (the default 0 stops at the last growth step: before the polish of
+            :func:`polish_bijective`, two such iterations changed no error on the dev pairs
+            beyond run-to-run noise and cost 0.08 s per pair, ``docs/decisions.md``).
         target_subset: optional target vertices used inside the iterations.
         source_subset: optional source vertices used inside the iterations.
         sample_to_sample: with both subsets, the growth phase matches samples to the other
@@ -210,13 +225,17 @@ def grow_bijective(
     s2s = sample_to_sample and target_subset is not None and source_subset is not None
     phases = [s2s] * len(growth) + [False] * n_final
     ks = growth + [k_final] * n_final
-    first = bool(phases) and phases[0]
-    t2s = _land(C.T, sub_t, sub_s if first else all_s)
-    s2t = _land(C, sub_s, sub_t if first else all_t)
+    whole = target_subset is None and source_subset is None
+
+    def land(C: np.ndarray, samples: bool) -> tuple[np.ndarray, np.ndarray]:
+        if samples or whole:  # the two directions search mirrored sets: one product
+            return _land_both(C, sub_t, sub_s)
+        return _land(C.T, sub_t, all_s), _land(C, sub_s, all_t)
+
+    t2s, s2t = land(C, bool(phases) and phases[0])
     for k, samples in zip(ks, phases, strict=True):
         C = 0.5 * (_fit(sub_t, t2s, source.evecs, k) + _fit(sub_s, s2t, target.evecs, k).T)
-        t2s = _land(C.T, sub_t, sub_s if samples else all_s)
-        s2t = _land(C, sub_s, sub_t if samples else all_t)
+        t2s, s2t = land(C, samples)
     return C
 
 
@@ -232,11 +251,10 @@ def polish_bijective(
     C = C_ts
     k = C.shape[1]
     all_t, all_s = _sampled(target, None), _sampled(source, None)
-    t2s, s2t = _land(C.T, all_t, all_s), _land(C, all_s, all_t)
+    t2s, s2t = _land_both(C, all_t, all_s)
     for _ in range(n_iter):
         C = 0.5 * (_fit(all_t, t2s, source.evecs, k) + _fit(all_s, s2t, target.evecs, k).T)
-        t2s = _land(C.T, all_t, all_s)
-        s2t = _land(C, all_s, all_t)
+        t2s, s2t = _land_both(C, all_t, all_s)
     return Refined(C, t2s, s2t)
 
 

@@ -16,7 +16,12 @@ from correspondence.fmap import (
     fmap_energy,
 )
 from correspondence.metrics import bijectivity, coverage, geodesic_error, region_iou
-from correspondence.pointwise import nearest_neighbors, pointwise_to_fmap, voxel_sample
+from correspondence.pointwise import (
+    nearest_both_ways,
+    nearest_neighbors,
+    pointwise_to_fmap,
+    voxel_sample,
+)
 
 
 def _bumpy_capsule(count: int = 24) -> cr.Mesh:
@@ -195,6 +200,22 @@ def test_nearest_neighbors_gemm_matches_brute_force() -> None:
     assert (got == brute).mean() > 0.999  # float32 may swap exact near-ties
     low = nearest_neighbors(q[:, :3], db[:, :3])
     assert np.array_equal(low, np.argmin(((q[:, None, :3] - db[None, :, :3]) ** 2).sum(-1), 1))
+
+
+def test_nearest_both_ways_matches_two_brute_force_searches() -> None:
+    # A non-square map between bases of 12 and 9 functions, query and database of different
+    # sizes spanning several GEMM blocks: one product must give both directions' matches.
+    rng = np.random.default_rng(1)
+    phi_a, phi_b = rng.standard_normal((700, 12)), rng.standard_normal((530, 9))
+    C = rng.standard_normal((12, 9))
+    mapped = phi_a @ C
+    forward, backward = nearest_both_ways(mapped, phi_b, phi_a)
+    brute_f = np.argmin(((mapped[:, None] - phi_b[None]) ** 2).sum(-1), axis=1)
+    carried = phi_b @ C.T
+    brute_b = np.argmin(((carried[:, None] - phi_a[None]) ** 2).sum(-1), axis=1)
+    assert (forward == brute_f).mean() > 0.998  # float32 may swap exact near-ties
+    assert (backward == brute_b).mean() > 0.998
+    assert (backward != brute_b).sum() <= 1
 
 
 def test_voxel_sample_is_spread_and_deterministic(bumpy: cr.Mesh) -> None:

@@ -107,3 +107,32 @@ def test_benchmark_timing_can_bypass_the_cache():
     loaded = dataset.load_object("pliers", 0).mesh
     cr.mesh_spectrum(cr.Mesh(loaded.vertices, loaded.faces, validate=False), 10, cache=False)
     assert len(cr.spectrum_cache()) == 0
+
+
+def test_source_side_of_the_problem_is_reused_and_changes_nothing():
+    # A grasp model's source meets every trial's target: its descriptors and operators are
+    # computed once per surface and options. A reused side must give the cold run's map.
+    from correspondence import pipeline
+
+    cr.configure_spectrum_cache()
+    pipeline._SOURCE_SIDES.clear()
+    src0, tgt0 = (dataset.load_object("pliers", c).mesh for c in (0, 2))
+    source = cr.Mesh(src0.vertices, src0.faces, validate=False)
+    target = cr.Mesh(tgt0.vertices, tgt0.faces, validate=False)
+    cold = cr.match(source, target, n_eig=40, k_opt=(20,), n_subsample=0)
+    assert len(pipeline._SOURCE_SIDES) == 1
+    side = next(iter(pipeline._SOURCE_SIDES.values()))
+    again = cr.Mesh(src0.vertices, src0.faces, validate=False)  # a new object, nothing on it
+    warm = cr.match(again, cr.Mesh(tgt0.vertices, tgt0.faces, validate=False), n_eig=40,
+                    k_opt=(20,), n_subsample=0)  # fmt: skip
+    assert np.array_equal(warm.target_to_source, cold.target_to_source)
+    assert np.array_equal(warm.fmap, cold.fmap)
+    # A moved and scaled copy is found by its intrinsic geometry.
+    moved = _turned(source, 2.0)
+    cr.match(moved, target, n_eig=40, k_opt=(20,), n_subsample=0)
+    assert len(pipeline._SOURCE_SIDES) == 1
+    assert next(moved.cache[k] for k in moved.cache if "fm_source_side" in k) is side
+    # Other descriptor options are another entry.
+    cr.match(moved, target, n_eig=40, k_opt=(20,), n_subsample=0, n_wks=30)
+    assert len(pipeline._SOURCE_SIDES) == 2
+    cr.configure_spectrum_cache()
