@@ -225,8 +225,12 @@ def main() -> None:
                 stages=info.get("timings", {}),
             )
             if method == "fm":
-                # The grasp pipeline's case: the source's spectrum is already known.
-                again = cr.match(src, fresh(case.target), method="fm", cache_spectra=False)
+                # The grasp pipeline's case: the source's spectrum (and its side of the
+                # problem) is already known. Same single BLAS thread as every timed run.
+                from threadpoolctl import threadpool_limits
+
+                with threadpool_limits(1):
+                    again = cr.match(src, fresh(case.target), method="fm", cache_spectra=False)
                 row["cached_seconds"] = again.timings["total"]
             rows.append(row)
     extra = {"eigensolvers": eigensolver_table(sets, configs), "rss": peak_rss()}
