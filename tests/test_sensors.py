@@ -116,3 +116,35 @@ def test_runner_checks_the_sensor():
     with pytest.raises(InvalidParameterError, match="unknown sensor 'x'"):
         check_run(specs, sensor="x")
     check_run(specs, sensor="ideal")
+
+
+def test_tsdf_keeps_a_slender_object_thin_under_kinect_noise():
+    # The 0.6 m cable's cord is 9 mm thick. The fused grid must keep millimetre cells over the
+    # whole crop: with a dense cube coarsened to fit the long crop (4.7 mm cells) Poisson
+    # ballooned the cord into a 50 mm ridge (reconstruction to true surface: median 9 mm, 95th
+    # percentile 46 mm); with the sparse grid 2.2 / 6.6 mm.
+    from scipy.spatial import cKDTree
+
+    from fmgrasp_env.assets import dataset
+    from fmgrasp_env.frames import transform_points
+    from fmgrasp_env.perception.capture import capture_and_reconstruct
+    from fmgrasp_env.perception.reconstruct import ReconstructionParams
+    from fmgrasp_env.perception.views import CaptureParams
+    from fmgrasp_env.sim.robot import Robot
+    from fmgrasp_env.sim.scene import build_scene
+
+    obj = dataset.load_object("cable", 1)
+    scene = build_scene(obj, rng=np.random.default_rng(1001))
+    true = transform_points(scene.T_world_object(), obj.mesh.vertices)
+    rec = capture_and_reconstruct(
+        scene,
+        robot=Robot(scene),
+        seed=1001,
+        capture=CaptureParams(noise=SENSORS["kinect"]),
+        reconstruction=ReconstructionParams(fusion="tsdf"),
+    )
+    assert rec.mesh.is_watertight
+    off = cKDTree(true).query(rec.mesh.vertices)[0]
+    assert np.median(off) < 0.004
+    assert np.percentile(off, 95) < 0.012
+    assert rec.mesh.vertices[:, 2].max() - true[:, 2].max() < 0.01  # no ridge over the cord

@@ -30,8 +30,10 @@ if TYPE_CHECKING:
     from fmgrasp_env.sim.robot import Robot
     from fmgrasp_env.sim.scene import Scene
 
-#: Most cells along each side of the TSDF grid (memory: about 50 bytes a cell).
-TSDF_RESOLUTION = 160
+#: Voxels along each side of one block of the sparse TSDF grid, and the blocks allocated at first
+#: (the grid grows as needed; a 0.6 m cable under the Kinect preset used 2700 blocks of 8³).
+TSDF_BLOCK = 8
+TSDF_BLOCKS = 4000
 #: ``ReconstructionParams.fusion`` choices.
 FUSIONS = ("auto", "points", "tsdf")
 
@@ -204,25 +206,28 @@ def _tsdf(
     """The views fused in a TSDF grid: its zero-crossing points ``(k, 3)`` and, standing in
     for the eye of each, the point moved 0.1 m along its outward TSDF normal, m.
 
-    Pixels outside the crop are left out of the integration, so the robot's own links and far
-    parts of the table do not enter the volume.
+    The grid is sparse (open3d's ``VoxelBlockGrid``: blocks of ``TSDF_BLOCK``³ voxels only where
+    a depth pixel falls within the truncation), so every crop gets ``voxel``-sized cells. A dense
+    cube over the crop (``UniformTSDFVolume``) had to coarsen its cells on long objects: 4.7 mm on
+    the 0.6 m cable, whose 9 mm cord then gave so few points that Poisson ballooned it into a
+    50 mm ridge (median 9 mm from the true surface, 2.2 mm with this grid). Pixels outside the
+    crop are left out of the integration, so the robot's own links and far parts of the table
+    do not enter the volume.
     """
     import open3d as o3d
+    import open3d.core as o3c
 
-    integration = o3d.pipelines.integration
-    lo, hi = crop.box()
-    # A uniform grid over the crop (open3d 0.19's ScalableTSDFVolume extracts nothing from
-    # float depth here). It costs about 50 bytes a cell, so a large crop gets coarser cells:
-    # at most TSDF_RESOLUTION³ (2.5 mm for a 0.4 m box, about 200 MB).
-    length = float(np.max(hi - lo))
-    resolution = min(int(np.ceil(length / voxel)), TSDF_RESOLUTION)
-    volume = integration.UniformTSDFVolume(
-        length=length,
-        resolution=resolution,
-        sdf_trunc=truncation,
-        color_type=integration.TSDFVolumeColorType.NoColor,
-        origin=np.asarray(lo, dtype=np.float64).reshape(3, 1),
+    grid = o3d.t.geometry.VoxelBlockGrid(
+        attr_names=("tsdf", "weight"),
+        attr_dtypes=(o3c.float32, o3c.float32),
+        attr_channels=(o3c.SizeVector([1]), o3c.SizeVector([1])),
+        voxel_size=float(voxel),
+        block_resolution=TSDF_BLOCK,
+        block_count=TSDF_BLOCKS,
+        device=o3c.Device("CPU:0"),
     )
+    multiplier = float(truncation) / float(voxel)
+    far = float(capture.max_depth)
     flip = np.diag([1.0, -1.0, -1.0, 1.0])  # MuJoCo camera (y up, looks -z) -> OpenCV
     for v in views:
         h, w = v.depth.shape
@@ -232,24 +237,24 @@ def _tsdf(
         world = camera_points(cols, rows, depth.astype(np.float64), v.K)
         world = world @ v.T_world_cam[:3, :3].T + v.T_world_cam[:3, 3]
         depth[~crop.mask(world)] = 0.0
-        K = v.K
         # Our pixel centres are at +0.5 (backproject); open3d's at the integer index.
-        intrinsic = o3d.camera.PinholeCameraIntrinsic(
-            w, h, K[0, 0], K[1, 1], K[0, 2] - 0.5, K[1, 2] - 0.5
+        K = np.array(v.K, dtype=np.float64)
+        K[0, 2] -= 0.5
+        K[1, 2] -= 0.5
+        intrinsic = o3c.Tensor.from_numpy(K)
+        extrinsic = o3c.Tensor.from_numpy(np.linalg.inv(v.T_world_cam @ flip))
+        image = o3d.t.geometry.Image(o3c.Tensor.from_numpy(np.ascontiguousarray(depth)))
+        blocks = grid.compute_unique_block_coordinates(
+            image, intrinsic, extrinsic, 1.0, far, trunc_voxel_multiplier=multiplier
         )
-        rgbd = o3d.geometry.RGBDImage.create_from_color_and_depth(
-            o3d.geometry.Image(np.zeros((h, w, 3), dtype=np.uint8)),  # type: ignore[call-overload]
-            o3d.geometry.Image(depth),  # type: ignore[call-overload]
-            depth_scale=1.0,
-            depth_trunc=float(capture.max_depth),
-            convert_rgb_to_intensity=False,
+        grid.integrate(
+            blocks, image, intrinsic, extrinsic, 1.0, far, trunc_voxel_multiplier=multiplier
         )
-        volume.integrate(rgbd, intrinsic, np.linalg.inv(v.T_world_cam @ flip))
-    pcd = volume.extract_point_cloud()
-    points = np.asarray(pcd.points, dtype=np.float64)
-    if not pcd.has_normals() or len(points) == 0:
+    pcd = grid.extract_point_cloud()
+    points = pcd.point.positions.numpy().astype(np.float64)
+    if len(points) == 0 or "normals" not in pcd.point:
         return points, points.copy()
-    normals = np.asarray(pcd.normals, dtype=np.float64)
+    normals = pcd.point.normals.numpy().astype(np.float64)
     return points, points + 0.1 * normals
 
 

@@ -49,7 +49,7 @@ class ReconstructionParams:
             normal radius scaled by ``sqrt(n / max_points)``) to bound the Poisson time; 0 = off.
         fusion: how the views become one cloud: ``"points"`` stitches their back-projected
             pixels; ``"tsdf"`` integrates the depth images into a truncated signed-distance
-            grid (open3d ``UniformTSDFVolume`` over the crop, ``voxel_size`` cells,
+            grid (open3d's sparse ``VoxelBlockGrid``, ``voxel_size`` cells,
             ``tsdf_truncation``) and takes its zero crossing, which averages each surface
             point over the views that saw it; ``"auto"`` is ``tsdf`` for a noisy sensor and
             ``points`` for exact depth (measured: ``benchmarks/perception.py``).
