@@ -250,7 +250,10 @@ def _tsdf(
         grid.integrate(
             blocks, image, intrinsic, extrinsic, 1.0, far, trunc_voxel_multiplier=multiplier
         )
-    pcd = grid.extract_point_cloud()
+    # Every voxel seen by one view or more (each view adds weight 1): open3d's default of 3
+    # left holes where few views reached (2 of 16 kinect targets open, teddy Chamfer 8.7 mm;
+    # with one view 2.7 mm and all closed, as the dense volume's zero crossings were).
+    pcd = grid.extract_point_cloud(weight_threshold=0.5)
     points = pcd.point.positions.numpy().astype(np.float64)
     if len(points) == 0 or "normals" not in pcd.point:
         return points, points.copy()
