@@ -14,7 +14,9 @@ moved, its fm trial now fails the shake instead of the rotation and its oracle t
 the cable oracle tries 3 grasps instead of 1 before one passes IK; and re-recorded when the
 ablation removed three grasp stages and FM's table-top prior: only the cpd row moved (its jaws
 no longer widen, so its pads miss the pliers' contacts: no contact error, slip 3.1 → 0.2 mm,
-still the same failure). Running
+still the same failure); and re-recorded after the correspondence speed work of issue #16
+(fewer growth iterations, coarser symmetry probes): the fm row's diagnostics moved in the third
+digit (region residual 1.909 → 1.891 mm, slip 6.644 → 6.643 mm), no outcome changed. Running
 the same trials must give the same rows, to the digit: a change that moves any of them changes
 behaviour and must say so, re-recording the file with the reason in its commit.
 """
