@@ -237,8 +237,10 @@ def _source_side(
     )  # fmt: skip
     local = repr(parts)
     hit = source.cache.get(local)
+    if hit is not None:
+        return hit
     digest = intrinsic_key(source, *parts) if opts.cache_spectra else ""
-    if hit is None and digest:
+    if digest:
         hit = _SOURCE_SIDES.get(digest)
     if hit is None:
         d_s = _descriptors(src, opts, None)

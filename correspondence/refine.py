@@ -162,7 +162,9 @@ def _land(C_from: np.ndarray, queries: _Sampled, database: _Sampled) -> np.ndarr
     return database.rows[idx]
 
 
-def _land_both(C_ts: np.ndarray, target: _Sampled, source: _Sampled) -> tuple:
+def _land_both(
+    C_ts: np.ndarray, target: _Sampled, source: _Sampled
+) -> tuple[np.ndarray, np.ndarray]:
     """``(target_to_source, source_to_target)`` of ``C_ts (k_t, k_s)`` between the two vertex
     sets, both from one matrix product (:func:`nearest_both_ways`); the same matches as
     ``_land(C_ts.T, target, source)`` and ``_land(C_ts, source, target)``."""

@@ -170,13 +170,6 @@ class _Crop(NamedTuple):
         )  # fmt: skip
         return flat.reshape(points.shape[:-1])
 
-    def box(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(lo (3,), hi (3,))`` the crop's bounding box."""
-        if self.bounds is not None:
-            return self.bounds
-        c, r = self.centre, self.radius
-        return np.r_[c[:2] - r, self.table - 0.05], np.r_[c[:2] + r, self.table + self.height]
-
 
 def _stitch(
     views: tuple[DepthView, ...], capture: CaptureParams, crop: _Crop
