@@ -232,11 +232,11 @@ def noisy_depth(
         missing |= surface & (rng.random(z.shape) < noise.dropout)
     if noise.lateral_px > 0:
         h, w = z.shape
-        v, u = np.mgrid[0:h, 0:w]
+        v, u = np.arange(h)[:, None], np.arange(w)
         dv = np.rint(v + noise.lateral_px * rng.standard_normal(z.shape)).astype(np.int64)
         du = np.rint(u + noise.lateral_px * rng.standard_normal(z.shape)).astype(np.int64)
-        src = (np.clip(dv, 0, h - 1), np.clip(du, 0, w - 1))
-        z, missing, flying, other = z[src], missing[src], flying[src], other[src]
+        src = (np.clip(dv, 0, h - 1) * w + np.clip(du, 0, w - 1)).ravel()
+        z, missing, flying, other = (a.ravel()[src].reshape(h, w) for a in (z, missing, flying, other))
     sigma = noise.sigma_constant + noise.sigma_quadratic * np.minimum(z, 10.0) ** 2
     z = z + sigma * rng.standard_normal(z.shape)
     # A flying pixel mixes the two sides of its edge (background capped at max_depth).
@@ -251,36 +251,49 @@ def noisy_depth(
 
 def _incidence_cos(z: np.ndarray, K: np.ndarray) -> np.ndarray:
     """``(h, w)`` |cos| of the angle between each pixel's viewing ray and the surface normal
-    estimated from the depth image's neighbours (camera frame)."""
+    estimated from the depth image's neighbours (camera frame).
+
+    Per coordinate plane rather than on ``(h, w, 3)`` stacks (``np.cross`` and ``einsum`` on
+    those were half of a noisy view's cost): the same differences and products, 4x faster.
+    """
     h, w = z.shape
-    v, u = np.mgrid[0:h, 0:w]
-    P = camera_points(u, v, z, K)
-    Pu = np.gradient(P, axis=1)
-    Pv = np.gradient(P, axis=0)
-    n = np.cross(Pu, Pv)
-    nn = np.linalg.norm(n, axis=-1)
-    ray = P / np.maximum(np.linalg.norm(P, axis=-1, keepdims=True), 1e-12)
-    cos = np.abs(np.einsum("ijk,ijk->ij", n, ray)) / np.maximum(nn, 1e-30)
+    x = (np.arange(w) + 0.5 - K[0, 2]) / K[0, 0] * z
+    y = -(np.arange(h)[:, None] + 0.5 - K[1, 2]) / K[1, 1] * z
+    c = -z
+    xu, yu, cu = (np.gradient(a, axis=1) for a in (x, y, c))
+    xv, yv, cv = (np.gradient(a, axis=0) for a in (x, y, c))
+    nx = yu * cv - cu * yv
+    ny = cu * xv - xu * cv
+    nc = xu * yv - yu * xv
+    nn = np.sqrt(nx * nx + ny * ny + nc * nc)
+    pn = np.maximum(np.sqrt(x * x + y * y + c * c), 1e-12)
+    with np.errstate(invalid="ignore"):
+        cos = np.abs(nx * x + ny * y + nc * c) / (pn * np.maximum(nn, 1e-30))
     return np.where(np.isfinite(cos), cos, 0.0)
 
 
 def _discontinuities(z: np.ndarray, jump: float) -> tuple[np.ndarray, np.ndarray]:
     """Pixels next to a relative depth jump above ``jump`` (all False when 0), and for each
-    pixel the depth across its largest jump (its own depth where there is none)."""
+    pixel the depth across its largest jump (its own depth where there is none).
+
+    The neighbours are taken in the order up, down, left, right; a later one replaces an
+    earlier only with a strictly larger jump. The jump between two pixels is symmetric, so it
+    is computed once per pair of rows and once per pair of columns.
+    """
     other = z.copy()
     if jump <= 0:
         return np.zeros(z.shape, dtype=bool), other
     best = np.zeros(z.shape)
-    for axis in (0, 1):
-        for shift in (1, -1):
-            nb = np.roll(z, shift, axis=axis)
-            # no wrap-around across the image border
-            border = [slice(None)] * 2
-            border[axis] = slice(0, 1) if shift == 1 else slice(-1, None)
-            nb[tuple(border)] = z[tuple(border)]
-            rel = np.abs(nb - z) / np.maximum(np.minimum(nb, z), 1e-9)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for axis in (0, 1):
+            a, b = (z[:-1], z[1:]) if axis == 0 else (z[:, :-1], z[:, 1:])
+            rel = np.abs(b - a) / np.maximum(np.minimum(a, b), 1e-9)
             rel = np.where(np.isfinite(rel), rel, 0.0)
-            bigger = rel > best
-            best = np.where(bigger, rel, best)
-            other = np.where(bigger, nb, other)
+            lo = (slice(None, -1), slice(None)) if axis == 0 else (slice(None), slice(None, -1))
+            hi = (slice(1, None), slice(None)) if axis == 0 else (slice(None), slice(1, None))
+            # the neighbour before (its jump sits at ``hi``), then the one after (at ``lo``)
+            for dst, nb in ((hi, a), (lo, b)):
+                bigger = rel > best[dst]
+                best[dst] = np.where(bigger, rel, best[dst])
+                other[dst] = np.where(bigger, nb, other[dst])
     return best > jump, other
