@@ -21,6 +21,7 @@ from correspondence.validation import _edge_face_counts
 
 __all__ = [
     "MASS_KINDS",
+    "OPERATORS",
     "Spectrum",
     "compute_spectrum",
     "cotangent_stiffness",
@@ -31,6 +32,8 @@ __all__ = [
 
 #: Valid ``kind`` values of :func:`lumped_mass`.
 MASS_KINDS = ("voronoi", "barycentric")
+#: Valid ``operator`` values of :func:`mesh_spectrum`.
+OPERATORS = ("cotan", "intrinsic")
 
 
 class Spectrum(NamedTuple):
@@ -212,6 +215,7 @@ def mesh_spectrum(
     robust: bool | None = None,
     solver: str = "lanczos",
     cache: bool = True,
+    operator: str = "cotan",
 ) -> Spectrum:
     """Spectrum of ``mesh`` scaled to unit area, cached in ``mesh.cache``.
 
@@ -225,16 +229,23 @@ def mesh_spectrum(
         cache: also look the surface up in, and store it into, the process's spectrum cache
             (:mod:`correspondence.spectrum_cache`, keyed by intrinsic geometry), so a moved or
             re-loaded copy of the same surface is not solved again.
+        operator: the Laplacian of a manifold surface, one of :data:`OPERATORS`: ``"cotan"``
+            (cotangent weights on the mesh's own triangles, with ``mass_kind`` mass) or
+            ``"intrinsic"`` (cotangent weights of its intrinsic Delaunay triangulation,
+            mollified, with barycentric mass; robust-laplacian, Sharp & Crane 2020). Unlike the
+            tufted Laplacian it keeps ``robust`` False: the faces' orientation still holds.
 
     Returns:
         A :class:`Spectrum` whose mass sums to 1; a cached spectrum with at least ``k`` pairs is
         truncated instead of recomputed. It is the spectrum of ``mesh.welded`` (the surface, seam
         copies merged), given on ``mesh``'s vertices (see :func:`_lift_spectrum`).
     """
+    if operator not in OPERATORS:
+        raise InvalidOptionError(f"operator {operator!r} unknown; valid: {', '.join(OPERATORS)}")
     surface = mesh.welded
     if robust is None:
         robust = not _is_manifold(surface)
-    key = f"spectrum:{mass_kind}:{'robust' if robust else 'cotan'}:{solver}"
+    key = f"spectrum:{mass_kind}:{'robust' if robust else operator}:{solver}"
     cached: Spectrum | None = mesh.cache.get(key)
     if cached is not None and len(cached.evals) >= k:
         return Spectrum(
@@ -243,14 +254,21 @@ def mesh_spectrum(
     if surface is not mesh:
         spec = _lift_spectrum(
             mesh_spectrum(
-                surface, k, mass_kind=mass_kind, robust=robust, solver=solver, cache=cache
+                surface,
+                k,
+                mass_kind=mass_kind,
+                robust=robust,
+                solver=solver,
+                cache=cache,
+                operator=operator,
             ),
             mesh,
         )
         mesh.cache[key] = spec
         return spec
     shared = spectrum_cache() if cache else None
-    digest = intrinsic_key(mesh, mass_kind, bool(robust), solver) if shared is not None else ""
+    parts = (mass_kind, bool(robust), solver) + (() if operator == "cotan" else (operator,))
+    digest = intrinsic_key(mesh, *parts) if shared is not None else ""
     found = shared.get(digest, k) if shared is not None else None
     if found is not None:
         mesh.cache[key] = found
@@ -258,7 +276,7 @@ def mesh_spectrum(
             found.evals[:k], found.evecs[:, :k], found.mass, found.stiffness, found.robust
         )
     area = mesh.area
-    if robust:
+    if robust or operator == "intrinsic":
         W, mass = robust_operators(mesh.vertices, mesh.faces)
         mass = mass / mass.sum()
     else:

@@ -46,7 +46,7 @@ from correspondence.fmap import (
     solve_fmap,
     truncate_problem,
 )
-from correspondence.laplacian import Spectrum, mesh_spectrum
+from correspondence.laplacian import OPERATORS, Spectrum, mesh_spectrum
 from correspondence.mesh import Mesh
 from correspondence.pointwise import fmap_to_pointwise, voxel_sample
 from correspondence.refine import (
@@ -124,6 +124,14 @@ class FMOptions:
     better than Voronoi on the dataset pairs, ``docs/decisions.md``)."""
     robust: bool | None = None
     """Force / forbid the tufted Laplacian (None: only for non-manifold meshes)."""
+    laplacian: str = "cotan"
+    """The Laplacian of manifold meshes, one of :data:`~correspondence.laplacian.OPERATORS`:
+    ``"cotan"`` on the mesh's triangles or ``"intrinsic"`` on their intrinsic Delaunay
+    triangulation (no negative weights on the slivers of a noisy reconstruction; the
+    orientation term stays on). Measured on the dev split's noisy scans it was no better
+    overall: median region-match error 11.5 -> 8.8 mm under ``kinect`` but 10.1 -> 12.7 mm
+    under ``d435`` (``docs/decisions.md``), so cotan stays the default."""
+
     eigensolver: str = "lanczos"
     """One of :data:`~correspondence.eigensolvers.EIGENSOLVERS` (block Lanczos measured ~1.7x
     faster than ARPACK at the same accuracy, ``docs/decisions.md``)."""
@@ -162,6 +170,10 @@ class FMOptions:
         if self.select not in SELECTIONS:
             raise InvalidOptionError(
                 f"select {self.select!r} unknown; valid: {', '.join(SELECTIONS)}"
+            )
+        if self.laplacian not in OPERATORS:
+            raise InvalidOptionError(
+                f"laplacian {self.laplacian!r} unknown; valid: {', '.join(OPERATORS)}"
             )
         if self.eigensolver not in EIGENSOLVERS:
             raise InvalidOptionError(
@@ -234,7 +246,7 @@ def _source_side(
     parts = (
         "fm_source_side", opts.n_eig, opts.mass, opts.robust, opts.eigensolver,
         opts.n_wks, opts.n_hks, opts.op_step, k, oriented,
-    )  # fmt: skip
+    ) + (() if opts.laplacian == "cotan" else (opts.laplacian,))  # fmt: skip
     local = repr(parts)
     hit = source.cache.get(local)
     if hit is not None:
@@ -416,6 +428,7 @@ def match_fm(source: Mesh, target: Mesh, opts: FMOptions) -> Correspondence:
             robust=opts.robust,
             solver=opts.eigensolver,
             cache=opts.cache_spectra,
+            operator=opts.laplacian,
         )
 
     src = spectrum(source)

@@ -136,3 +136,33 @@ def test_source_side_of_the_problem_is_reused_and_changes_nothing():
     cr.match(moved, target, n_eig=40, k_opt=(20,), n_subsample=0, n_wks=30)
     assert len(pipeline._SOURCE_SIDES) == 2
     cr.configure_spectrum_cache()
+
+
+def test_intrinsic_laplacian_has_no_negative_weights_and_keeps_the_orientation_term():
+    # A sphere whose vertices slid along it: obtuse triangles give the cotangent Laplacian
+    # negative edge weights; the intrinsic Delaunay one has none, and both keep the spectrum
+    # of the unit-area sphere (λ1 = λ2 = λ3 = 8π). The faces stay oriented, so unlike the
+    # tufted Laplacian of a non-manifold mesh it does not switch off the orientation term.
+    import trimesh
+
+    from correspondence.laplacian import robust_operators
+
+    sphere = trimesh.creation.icosphere(3)
+    rng = np.random.default_rng(0)
+    V = sphere.vertices + 0.04 * rng.standard_normal(sphere.vertices.shape)
+    V /= np.linalg.norm(V, axis=1, keepdims=True)
+    mesh = cr.Mesh(V, sphere.faces, validate=False)
+
+    def largest_off_diagonal(W: sp.spmatrix) -> float:
+        W = sp.lil_matrix(W)
+        W.setdiag(0)
+        return float(W.tocsr().max())  # the stiffness is -w on edges: > 0 is a negative weight
+
+    assert largest_off_diagonal(cotangent_stiffness(mesh.vertices, mesh.faces)) > 0
+    assert largest_off_diagonal(robust_operators(mesh.vertices, mesh.faces)[0]) <= 1e-12
+    for operator in ("cotan", "intrinsic"):
+        spec = cr.mesh_spectrum(mesh, 4, operator=operator, cache=False)
+        assert not spec.robust
+        np.testing.assert_allclose(spec.evals[1:4], 8 * np.pi, rtol=0.03)
+    with pytest.raises(cr.InvalidOptionError, match="laplacian"):
+        cr.match(mesh, mesh, laplacian="tufted")

@@ -236,7 +236,9 @@ def noisy_depth(
         dv = np.rint(v + noise.lateral_px * rng.standard_normal(z.shape)).astype(np.int64)
         du = np.rint(u + noise.lateral_px * rng.standard_normal(z.shape)).astype(np.int64)
         src = (np.clip(dv, 0, h - 1) * w + np.clip(du, 0, w - 1)).ravel()
-        z, missing, flying, other = (a.ravel()[src].reshape(h, w) for a in (z, missing, flying, other))
+        z, missing, flying, other = (
+            a.ravel()[src].reshape(h, w) for a in (z, missing, flying, other)
+        )
     sigma = noise.sigma_constant + noise.sigma_quadratic * np.minimum(z, 10.0) ** 2
     z = z + sigma * rng.standard_normal(z.shape)
     # A flying pixel mixes the two sides of its edge (background capped at max_depth).
