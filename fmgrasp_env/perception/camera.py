@@ -225,26 +225,35 @@ def noisy_depth(
     missing = np.zeros(z.shape, dtype=bool)
     if noise.grazing_deg < 90.0 and K is not None:
         missing |= surface & (_incidence_cos(z, K) < np.cos(np.deg2rad(noise.grazing_deg)))
-    edge, other = _discontinuities(z, noise.edge_jump)
-    flying = edge & (rng.random(z.shape) < noise.flying_fraction)
+    # On the image as rendered (float32): the same edges as in float64, at half the time.
+    edge, other = _discontinuities(np.asarray(depth), noise.edge_jump)
+    # Draws only where they decide something (edge pixels for flying, flying pixels for their
+    # mix), and the full-image ones in float32: a third of a view's noise time went to drawing.
+    flying = np.zeros(z.shape, dtype=bool)
+    at_edge = np.flatnonzero(edge)
+    flying.flat[at_edge] = rng.random(len(at_edge)) < noise.flying_fraction
     missing |= edge & ~flying
     if noise.dropout > 0:
-        missing |= surface & (rng.random(z.shape) < noise.dropout)
+        missing |= surface & (rng.random(z.shape, dtype=np.float32) < noise.dropout)
     if noise.lateral_px > 0:
         h, w = z.shape
         v, u = np.arange(h)[:, None], np.arange(w)
-        dv = np.rint(v + noise.lateral_px * rng.standard_normal(z.shape)).astype(np.int64)
-        du = np.rint(u + noise.lateral_px * rng.standard_normal(z.shape)).astype(np.int64)
-        src = (np.clip(dv, 0, h - 1) * w + np.clip(du, 0, w - 1)).ravel()
+        shift = noise.lateral_px * rng.standard_normal((2, h, w), dtype=np.float32)
+        dv = np.clip(np.rint(v + shift[0]).astype(np.intp), 0, h - 1)
+        du = np.clip(np.rint(u + shift[1]).astype(np.intp), 0, w - 1)
+        src = (dv * w + du).ravel()
         z, missing, flying, other = (
             a.ravel()[src].reshape(h, w) for a in (z, missing, flying, other)
         )
     sigma = noise.sigma_constant + noise.sigma_quadratic * np.minimum(z, 10.0) ** 2
-    z = z + sigma * rng.standard_normal(z.shape)
+    z = z + sigma * rng.standard_normal(z.shape, dtype=np.float32)
     # A flying pixel mixes the two sides of its edge (background capped at max_depth).
-    t = rng.random(z.shape)
-    far = np.minimum(other, max_depth if np.isfinite(max_depth) else other)
-    z = np.where(flying, (1.0 - t) * z + t * far, z)
+    mixed = np.flatnonzero(flying)
+    t = rng.random(len(mixed))
+    far = other.flat[mixed]
+    if np.isfinite(max_depth):
+        far = np.minimum(far, max_depth)
+    z.flat[mixed] = (1.0 - t) * z.flat[mixed] + t * far
     if noise.quantum > 0:
         z = np.round(z / noise.quantum) * noise.quantum
     z[missing] = np.nan
@@ -255,22 +264,25 @@ def _incidence_cos(z: np.ndarray, K: np.ndarray) -> np.ndarray:
     """``(h, w)`` |cos| of the angle between each pixel's viewing ray and the surface normal
     estimated from the depth image's neighbours (camera frame).
 
-    Per coordinate plane rather than on ``(h, w, 3)`` stacks (``np.cross`` and ``einsum`` on
-    those were half of a noisy view's cost): the same differences and products, 4x faster.
+    With ``P = z r`` (``r = (x̂, ŷ, −1)`` the ray through the pixel, ``x̂ = (u + ½ − cx) / fx``,
+    ``ŷ = −(v + ½ − cy) / fy``), ``∂P/∂u = z_u r + z r_u`` and ``∂P/∂v = z_v r + z r_v``, whose
+    cross product divided by ``z`` is ``n = (−z_u / fy, z_v / fx, −x̂ z_u / fy + ŷ z_v / fx −
+    z / (fx fy))`` and ``n · r = z / (fx fy)``. Only the depth's two gradients are taken
+    (central differences inside, one-sided at the border), not those of three coordinate
+    planes and their cross products: a third of the time.
     """
     h, w = z.shape
-    x = (np.arange(w) + 0.5 - K[0, 2]) / K[0, 0] * z
-    y = -(np.arange(h)[:, None] + 0.5 - K[1, 2]) / K[1, 1] * z
-    c = -z
-    xu, yu, cu = (np.gradient(a, axis=1) for a in (x, y, c))
-    xv, yv, cv = (np.gradient(a, axis=0) for a in (x, y, c))
-    nx = yu * cv - cu * yv
-    ny = cu * xv - xu * cv
-    nc = xu * yv - yu * xv
-    nn = np.sqrt(nx * nx + ny * ny + nc * nc)
-    pn = np.maximum(np.sqrt(x * x + y * y + c * c), 1e-12)
+    fx, fy = K[0, 0], K[1, 1]
+    xh = (np.arange(w) + 0.5 - K[0, 2]) / fx
+    yh = -(np.arange(h)[:, None] + 0.5 - K[1, 2]) / fy
+    zu = np.gradient(z, axis=1) / fy
+    zv = np.gradient(z, axis=0) / fx
+    zf = z / (fx * fy)
+    nz = yh * zv - xh * zu - zf
     with np.errstate(invalid="ignore"):
-        cos = np.abs(nx * x + ny * y + nc * c) / (pn * np.maximum(nn, 1e-30))
+        cos = np.abs(zf) / np.maximum(
+            np.sqrt((zu * zu + zv * zv + nz * nz) * (xh * xh + yh * yh + 1.0)), 1e-30
+        )
     return np.where(np.isfinite(cos), cos, 0.0)
 
 
@@ -285,7 +297,7 @@ def _discontinuities(z: np.ndarray, jump: float) -> tuple[np.ndarray, np.ndarray
     other = z.copy()
     if jump <= 0:
         return np.zeros(z.shape, dtype=bool), other
-    best = np.zeros(z.shape)
+    best = np.zeros(z.shape, dtype=z.dtype)
     with np.errstate(invalid="ignore", divide="ignore"):
         for axis in (0, 1):
             a, b = (z[:-1], z[1:]) if axis == 0 else (z[:, :-1], z[:, 1:])

@@ -160,6 +160,27 @@ class _Crop(NamedTuple):
     height: float
     bounds: tuple[np.ndarray, np.ndarray] | None
 
+    def pixels(self, depth: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray) -> np.ndarray:
+        """Which pixels of a ``(h, w)`` depth image (m) back-project into the crop.
+
+        For a box crop, one world coordinate at a time on ``(h, w)`` planes: the ``(h, w, 3)``
+        stack and its matrix product were a fifth of a noisy capture's fusion time.
+        """
+        h, w = depth.shape
+        if self.bounds is None:
+            rows, cols = np.mgrid[0:h, 0:w]
+            world = camera_points(cols, rows, depth.astype(np.float64), K)
+            return self.mask(world @ T_world_cam[:3, :3].T + T_world_cam[:3, 3])
+        z = depth.astype(np.float64)
+        x = (np.arange(w) + 0.5 - K[0, 2]) / K[0, 0] * z
+        y = -(np.arange(h)[:, None] + 0.5 - K[1, 2]) / K[1, 1] * z
+        (R, t), (lo, hi) = (T_world_cam[:3, :3], T_world_cam[:3, 3]), self.bounds
+        inside = np.ones((h, w), dtype=bool)
+        for i in range(3):
+            c = R[i, 0] * x + R[i, 1] * y - R[i, 2] * z + t[i]
+            inside &= (c >= lo[i]) & (c <= hi[i])
+        return inside
+
     def mask(self, points: np.ndarray) -> np.ndarray:
         """Which of the ``(..., 3)`` points lie in the crop."""
         if self.bounds is not None:
@@ -223,13 +244,9 @@ def _tsdf(
     far = float(capture.max_depth)
     flip = np.diag([1.0, -1.0, -1.0, 1.0])  # MuJoCo camera (y up, looks -z) -> OpenCV
     for v in views:
-        h, w = v.depth.shape
         depth = np.nan_to_num(v.depth.astype(np.float32), nan=0.0, posinf=0.0)
         depth[(depth < capture.min_depth) | (depth > capture.max_depth)] = 0.0
-        rows, cols = np.mgrid[0:h, 0:w]
-        world = camera_points(cols, rows, depth.astype(np.float64), v.K)
-        world = world @ v.T_world_cam[:3, :3].T + v.T_world_cam[:3, 3]
-        depth[~crop.mask(world)] = 0.0
+        depth[~crop.pixels(depth, v.K, v.T_world_cam)] = 0.0
         # Our pixel centres are at +0.5 (backproject); open3d's at the integer index.
         K = np.array(v.K, dtype=np.float64)
         K[0, 2] -= 0.5
