@@ -134,6 +134,29 @@ def test_straight_line_move_stays_on_the_line(setup):
     assert np.linalg.norm(sc.T_world_tool()[:3, 3] - b) < 3e-3
 
 
+def test_line_reach_stops_where_the_line_leaves_the_workspace(setup):
+    # A reachable line is followed to its end; one that runs out of the arm's reach ends at the
+    # last waypoint the warm-started IK follows, which move_line then reaches.
+    sc, r = setup
+    sc.reset()
+    T0 = _down(0.5, -0.1, 0.25)
+    r.move_joints(r.ik_or_raise(T0))
+    r.hold(0.3)
+    T1 = T0.copy()
+    T1[2, 3] += 0.1
+    np.testing.assert_allclose(r.line_reach(T1), T1, atol=1e-9)
+    far = T0.copy()
+    far[0, 3] += 1.5  # 2 m from the base: beyond an 0.8 m arm
+    with pytest.raises(UnreachableGraspError):
+        r.move_line(far, speed=0.1)
+    part = r.line_reach(far)
+    gained = part[0, 3] - T0[0, 3]
+    assert 0.05 < gained < 1.5
+    start = r.tcp_reference()  # the line starts where the arm is (T0 to the IK tolerance)
+    np.testing.assert_allclose(part[1:3, 3], start[1:3, 3], atol=1e-3)
+    assert r.move_line(part, speed=0.1).completed
+
+
 def test_gripper_opens_to_width_and_closes_on_air(setup):
     sc, r = setup
     sc.reset()

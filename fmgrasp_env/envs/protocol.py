@@ -337,6 +337,32 @@ def _lift(trial: _Trial, T_grasp: np.ndarray, mon: SlipMonitor) -> MotionResult:
     return trial.robot.move_line(T_up, trial.params.lift_speed, trial.tick(mon))
 
 
+def _carry(
+    trial: _Trial, T_now: np.ndarray, T_up: np.ndarray, mon: SlipMonitor
+) -> MotionResult | None:
+    """The straight carry of the held object from ``T_now`` up to ``T_up`` before the rotation
+    test; None when there is none to make.
+
+    ``T_up`` is solved from a fresh seed; when the line to it, followed from the lifted grasp's
+    joints, runs into a joint limit part-way, the carry goes as far up the line as those joints
+    follow it (the rest of the way to the rotation pose is the joint move that follows). On the
+    test split's pipe grasps the whole line was unreachable in 1 of 48 fm trials (ideal) and 4
+    of 48 oracle trials (d435), which failed the rotation without ever turning.
+    """
+    robot, params, tick = trial.robot, trial.params, trial.tick
+    try:
+        return robot.move_line(T_up, params.carry_speed, tick(mon))
+    except UnreachableGraspError:
+        pass
+    T_part = robot.line_reach(T_up, params.carry_speed)
+    if T_part[2, 3] - T_now[2, 3] <= 0.01:
+        return None
+    try:
+        return robot.move_line(T_part, params.carry_speed, tick(mon))
+    except UnreachableGraspError:
+        return None
+
+
 def _rotate(trial: _Trial, mon: SlipMonitor) -> MotionResult:
     """Rotation test motion: to the 90-90 configuration, then joint 7 over ``rotation_range``.
 
@@ -351,8 +377,8 @@ def _rotate(trial: _Trial, mon: SlipMonitor) -> MotionResult:
     T_now = robot.tcp_reference()
     dz = float(robot.tcp_pose(q_rot)[2, 3] - T_now[2, 3])
     if dz > 0.01:
-        r = robot.move_line(_highest_reachable(robot, T_now, dz), params.carry_speed, tick(mon))
-        if not r.completed:
+        r = _carry(trial, T_now, _highest_reachable(robot, T_now, dz), mon)
+        if r is not None and not r.completed:
             return r
     r = robot.move_joints(q_rot, speed=0.5, on_tick=tick(mon))
     if not r.completed:

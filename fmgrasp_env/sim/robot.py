@@ -485,6 +485,27 @@ class Robot:
         path = self.cartesian_path(poses, max_error=_LINE_MAX_ERROR, q_end=q_end)
         return self.follow(path, dt, on_tick)
 
+    def line_reach(
+        self, T_target: np.ndarray, speed: float = 0.1, waypoint_dt: float = 0.05
+    ) -> np.ndarray:
+        """The farthest pose ``(4, 4)`` of :meth:`move_line`'s line to ``T_target`` up to which
+        its warm-started IK follows the line (``T_target`` when it follows all of it; the
+        current pose when not even the first waypoint is followed).
+
+        A fresh seed can solve the end of a line whose waypoints, each started from the last,
+        run into a joint limit on the way: the branch the arm is on does not reach it.
+        """
+        poses, _ = line_poses(self.tcp_reference(), T_target, speed, waypoint_dt)
+        sc = self.scene
+        q = sc.data.ctrl[sc.pos_actuators].copy()
+        reached = self.tcp_reference()
+        for T in poses:
+            res = self.ik(T, q, seeds=1)
+            if not (res.converged or self._close_enough(res, _LINE_MAX_ERROR)):
+                break
+            q, reached = res.q, T
+        return np.array(reached)
+
     def tcp_pose(self, q: np.ndarray) -> np.ndarray:
         """(4, 4) TCP pose at arm configuration ``q`` (forward kinematics on the IK model)."""
         cfg = self._cfg
