@@ -28,6 +28,14 @@ def _down(x, y, z, yaw=0.0, tilt=0.0):
     return T
 
 
+def _settled_at(sc: scn.Scene, r: rb.Robot, T: np.ndarray) -> np.ndarray:
+    """Reset the scene, move the arm to ``T`` and let it settle; returns ``T``."""
+    sc.reset()
+    r.move_joints(r.ik_or_raise(T))
+    r.hold(0.3)
+    return T
+
+
 def _fk(r: rb.Robot, q: np.ndarray) -> np.ndarray:
     r._cfg.update(q)
     return r._cfg.get_transform_frame_to_world("pg70_tcp", "site").as_matrix()
@@ -113,10 +121,7 @@ def test_joint_move_tracks_target_within_speed_limits(setup):
 
 def test_straight_line_move_stays_on_the_line(setup):
     sc, r = setup
-    sc.reset()
-    T0 = _down(0.5, -0.1, 0.25)
-    r.move_joints(r.ik_or_raise(T0))
-    r.hold(0.3)
+    T0 = _settled_at(sc, r, _down(0.5, -0.1, 0.25))
     T1 = T0.copy()
     T1[:3, 3] += [0.1, 0.15, -0.1]
     off_line = []
@@ -138,10 +143,7 @@ def test_line_reach_stops_where_the_line_leaves_the_workspace(setup):
     # A reachable line is followed to its end; one that runs out of the arm's reach ends at the
     # last waypoint the warm-started IK follows, which move_line then reaches.
     sc, r = setup
-    sc.reset()
-    T0 = _down(0.5, -0.1, 0.25)
-    r.move_joints(r.ik_or_raise(T0))
-    r.hold(0.3)
+    T0 = _settled_at(sc, r, _down(0.5, -0.1, 0.25))
     T1 = T0.copy()
     T1[2, 3] += 0.1
     np.testing.assert_allclose(r.line_reach(T1), T1, atol=1e-9)
