@@ -131,7 +131,6 @@ class FMOptions:
     orientation term stays on). Measured on the dev split's noisy scans it was no better
     overall: median region-match error 11.5 -> 8.8 mm under ``kinect`` but 10.1 -> 12.7 mm
     under ``d435`` (``docs/decisions.md``), so cotan stays the default."""
-
     eigensolver: str = "lanczos"
     """One of :data:`~correspondence.eigensolvers.EIGENSOLVERS` (block Lanczos measured ~1.7x
     faster than ARPACK at the same accuracy, ``docs/decisions.md``)."""

@@ -337,6 +337,10 @@ def _lift(trial: _Trial, T_grasp: np.ndarray, mon: SlipMonitor) -> MotionResult:
     return trial.robot.move_line(T_up, trial.params.lift_speed, trial.tick(mon))
 
 
+#: Shorter carries before the rotation test are not made: the joint move covers them, m.
+_MIN_CARRY = 0.01
+
+
 def _carry(
     trial: _Trial, T_now: np.ndarray, T_up: np.ndarray, mon: SlipMonitor
 ) -> MotionResult | None:
@@ -355,7 +359,7 @@ def _carry(
     except UnreachableGraspError:
         pass
     T_part = robot.line_reach(T_up, params.carry_speed)
-    if T_part[2, 3] - T_now[2, 3] <= 0.01:
+    if T_part[2, 3] - T_now[2, 3] <= _MIN_CARRY:
         return None
     try:
         return robot.move_line(T_part, params.carry_speed, tick(mon))
@@ -376,7 +380,7 @@ def _rotate(trial: _Trial, mon: SlipMonitor) -> MotionResult:
     q_rot[6] = a0
     T_now = robot.tcp_reference()
     dz = float(robot.tcp_pose(q_rot)[2, 3] - T_now[2, 3])
-    if dz > 0.01:
+    if dz > _MIN_CARRY:
         r = _carry(trial, T_now, _highest_reachable(robot, T_now, dz), mon)
         if r is not None and not r.completed:
             return r

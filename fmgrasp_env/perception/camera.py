@@ -19,6 +19,7 @@ __all__ = [
     "camera_points",
     "intrinsics",
     "noisy_depth",
+    "pixel_rays",
     "sensor_model",
 ]
 
@@ -178,6 +179,15 @@ def backproject(
     return camera_points(u, v, z, K) @ T_world_cam[:3, :3].T + T_world_cam[:3, 3]
 
 
+def pixel_rays(K: np.ndarray, h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+    """The rays through the pixel centres of an ``(h, w)`` image as slopes: ``x̂ (w,)`` per
+    column and ``ŷ (h, 1)`` per row, so the pixel at depth ``z`` is ``(x̂ z, ŷ z, −z)`` in the
+    camera frame (:func:`camera_points`, one coordinate plane at a time)."""
+    xh = (np.arange(w) + 0.5 - K[0, 2]) / K[0, 0]
+    yh = -(np.arange(h)[:, None] + 0.5 - K[1, 2]) / K[1, 1]
+    return xh, yh
+
+
 def camera_points(u: np.ndarray, v: np.ndarray, z: np.ndarray, K: np.ndarray) -> np.ndarray:
     """``(..., 3)`` camera-frame points of pixels (column ``u``, row ``v``, depth ``z``, m):
     MuJoCo's camera frame (x right, y up, looking along −z); pixel centres at +0.5."""
@@ -271,10 +281,8 @@ def _incidence_cos(z: np.ndarray, K: np.ndarray) -> np.ndarray:
     (central differences inside, one-sided at the border), not those of three coordinate
     planes and their cross products: a third of the time.
     """
-    h, w = z.shape
     fx, fy = K[0, 0], K[1, 1]
-    xh = (np.arange(w) + 0.5 - K[0, 2]) / fx
-    yh = -(np.arange(h)[:, None] + 0.5 - K[1, 2]) / fy
+    xh, yh = pixel_rays(K, *z.shape)
     zu = np.gradient(z, axis=1) / fy
     zv = np.gradient(z, axis=0) / fx
     zf = z / (fx * fy)

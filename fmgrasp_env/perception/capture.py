@@ -21,7 +21,7 @@ import numpy as np
 
 from correspondence.mesh import Mesh
 from fmgrasp_env.errors import PerceptionError
-from fmgrasp_env.perception.camera import DepthView, backproject, camera_points
+from fmgrasp_env.perception.camera import DepthView, backproject, camera_points, pixel_rays
 from fmgrasp_env.perception.cloud import crop_to_workspace
 from fmgrasp_env.perception.reconstruct import ReconstructionParams, reconstruct_surface
 from fmgrasp_env.perception.views import CaptureParams, capture_views, view_targets
@@ -172,8 +172,8 @@ class _Crop(NamedTuple):
             world = camera_points(cols, rows, depth.astype(np.float64), K)
             return self.mask(world @ T_world_cam[:3, :3].T + T_world_cam[:3, 3])
         z = depth.astype(np.float64)
-        x = (np.arange(w) + 0.5 - K[0, 2]) / K[0, 0] * z
-        y = -(np.arange(h)[:, None] + 0.5 - K[1, 2]) / K[1, 1] * z
+        xh, yh = pixel_rays(K, h, w)
+        x, y = xh * z, yh * z
         (R, t), (lo, hi) = (T_world_cam[:3, :3], T_world_cam[:3, 3]), self.bounds
         inside = np.ones((h, w), dtype=bool)
         for i in range(3):

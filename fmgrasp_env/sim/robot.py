@@ -495,10 +495,10 @@ class Robot:
         A fresh seed can solve the end of a line whose waypoints, each started from the last,
         run into a joint limit on the way: the branch the arm is on does not reach it.
         """
-        poses, _ = line_poses(self.tcp_reference(), T_target, speed, waypoint_dt)
+        reached = self.tcp_reference()
+        poses, _ = line_poses(reached, T_target, speed, waypoint_dt)
         sc = self.scene
         q = sc.data.ctrl[sc.pos_actuators].copy()
-        reached = self.tcp_reference()
         for T in poses:
             res = self.ik(T, q, seeds=1)
             if not (res.converged or self._close_enough(res, _LINE_MAX_ERROR)):
