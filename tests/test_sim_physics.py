@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -97,6 +99,68 @@ def test_unreachable_grasp_is_reported_not_raised():
     assert not res.reached and res.failure.startswith("unreachable")
 
 
+def _held_bar(R_object_tool: np.ndarray, tcp_object: np.ndarray):
+    """A 0.5 m bar in the gripper: the arm 0.25 m above a grasp of the bar lying along world y
+    at x = 0.55 m, the bar placed so that the tool holds it at ``tcp_object`` with orientation
+    ``R_object_tool`` (no physics step)."""
+    import mujoco
+
+    from fmgrasp_env.sim.robot import Robot
+
+    bar = scn.bar_prop(length=0.5, width=0.03, height=0.03, mass=0.3)
+    sc = scn.build_scene(bar, seed=0)
+    robot = Robot(sc)
+    T_ot = np.eye(4)
+    T_ot[:3, :3], T_ot[:3, 3] = R_object_tool, tcp_object
+    T_lying = np.eye(4)
+    T_lying[:3, :3] = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+    T_lying[:3, 3] = [0.55, 0.0, 0.015]
+    T_grasp = T_lying @ T_ot
+    T_lifted = T_grasp.copy()
+    T_lifted[2, 3] += 0.25
+    sc.data.qpos[sc.arm_qpos] = robot.ik_or_raise(T_lifted)
+    T_wo = T_lifted @ np.linalg.inv(T_ot)
+    a = sc.object_qpos
+    sc.data.qpos[a : a + 3] = T_wo[:3, 3]
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, T_wo[:3, :3].ravel())
+    sc.data.qpos[a + 3 : a + 7] = quat
+    mujoco.mj_forward(sc.model, sc.data)
+    trial = pr._Trial(sc, robot, pr.ProtocolParams(), None)
+    return trial, T_grasp
+
+
+def test_shake_holds_a_long_object_as_grasped_when_tool_down_would_strike_the_table():
+    # Side grasp 2 cm in from one end, the tool pointing along the bar (object x): tool down,
+    # the bar would hang 0.48 m below the TCP, past what the highest reachable stroke clears.
+    R_side = np.column_stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+    trial, T_grasp = _held_bar(R_side, np.array([-0.23, 0.0, 0.0]))
+    down = pr._shake_plan(trial, pr._downward_with_yaw(T_grasp[:3, :3]))
+    assert down[3] < trial.params.shake_table_clearance
+    q_top, cycle, dt, clearance = pr._shake_choice(trial, T_grasp)
+    assert clearance > trial.params.shake_table_clearance and clearance > down[3]
+    T_top = trial.robot.tcp_pose(q_top)
+    np.testing.assert_allclose(T_top[:3, :3], T_grasp[:3, :3], atol=1e-2)
+    # The same vertical stroke: the cycle's TCP heights span twice the amplitude.
+    z = [trial.robot.tcp_pose(q)[2, 3] for q in cycle]
+    assert max(z) - min(z) == pytest.approx(2 * trial.params.shake_amplitude, abs=0.01)
+    # Switched off, the shake stays tool down however low the bar hangs.
+    off = dataclasses.replace(trial, params=pr.ProtocolParams(shake_as_grasped=False))
+    q_off, _, _, clearance_off = pr._shake_choice(off, T_grasp)
+    np.testing.assert_allclose(trial.robot.tcp_pose(q_off)[:3, 2], [0.0, 0.0, -1.0], atol=1e-2)
+    assert clearance_off == pytest.approx(down[3], abs=2e-3)
+
+
+def test_shake_stays_tool_down_when_that_clears_the_table():
+    # A top grasp at the bar's centre: tool down it lies flat, well clear of the table.
+    R_top = np.diag([-1.0, 1.0, -1.0])
+    trial, T_grasp = _held_bar(R_top, np.array([0.0, 0.0, 0.005]))
+    q_top, _, _, clearance = pr._shake_choice(trial, T_grasp)
+    assert clearance > trial.params.shake_table_clearance
+    T_top = trial.robot.tcp_pose(q_top)
+    np.testing.assert_allclose(T_top[:3, 2], [0.0, 0.0, -1.0], atol=1e-2)
+
+
 def test_object_top_is_the_box_height():
     sc = scn.build_scene(scn.box_prop(size=(0.05, 0.05, 0.10)), seed=0)
     assert pr._object_top(sc) == pytest.approx(0.10, abs=1e-6)
@@ -121,9 +185,10 @@ def test_shake_is_raised_until_a_hanging_object_clears_the_table(height):
     T_top = np.eye(4)
     T_top[:3, :3] = pr._downward_with_yaw(T_grasp[:3, :3])
     T_top[:3, 3] = np.add(p.shake_centre, [0.0, 0.0, p.shake_amplitude])  # bottom at 0.20 m
-    top = pr._shake_top(sc, robot, T_top, p)
+    top, clearance = pr._shake_top(sc, robot, T_top, p)
     np.testing.assert_array_equal(top[:3, :3], T_top[:3, :3])
     lowest = top[2, 3] - 2 * p.shake_amplitude - (height - 0.02)
+    assert clearance == pytest.approx(lowest, abs=1e-3)  # collision geometry vs nominal box
 
     def up(dz):
         T = top.copy()

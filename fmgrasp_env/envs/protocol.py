@@ -21,7 +21,11 @@ The shake is vertical (world z), tool pointing down with the grasp's yaw, about
 is raised until the held object stays ``shake_table_clearance`` above the table at the bottom
 of the stroke, as far as the arm reaches (with the tool down the wrist's 120° limit caps the
 top at about 0.72 m), so that an object hanging far below the grasp does not strike the table
-at each bottom of the stroke. A test that fails after the object touched the table says so. Its
+at each bottom of the stroke. When even the highest top leaves it too low (a long object taken
+at one end by a side grasp hangs below the tool pointing down), the same vertical stroke is
+made with the tool as it was at the grasp, which holds the object as it lay, if that clears
+the table by more (``shake_as_grasped``). A test that fails after the object touched the table
+says so. Its
 peak TCP speed (A ω ≈ 1.6 m/s) is above what the real iiwa reaches, so the shake is the one
 motion that is not held to the data-sheet axis speeds. The "90-90" configuration is not defined
 in the paper; we use joint 4 at −90° with the rest at 0 (:data:`Q_9090`), so joint 7 turns the
@@ -90,6 +94,9 @@ class ProtocolParams:
             object stays this far above the table at the bottom of the stroke, m. It applies
             when the object hangs far below the grasp: struck against the table at each bottom,
             it would be knocked loose by a collision rather than fail by slip.
+        shake_as_grasped: when the raise cannot give that clearance with the tool pointing
+            down, shake with the tool as it was at the grasp (the object as it lay) if that
+            clears the table by more; False always shakes tool down.
         hold_time: pause after each test before it is judged, s.
         hover_clearance: the approach first goes to the pre-grasp raised to this height above
             the top of the object (when the pre-grasp is lower), then straight down to it, m.
@@ -109,6 +116,7 @@ class ProtocolParams:
     shake_cycles: int = 3
     shake_centre: tuple[float, float, float] = (0.45, 0.0, 0.45)
     shake_table_clearance: float = 0.03
+    shake_as_grasped: bool = True
     carry_speed: float = 0.25
     hold_time: float = 0.3
     hover_clearance: float = 0.10
@@ -156,25 +164,31 @@ def _object_top(scene: Scene) -> float:
     return float(pts[:, 2].max()) if len(pts) else -np.inf  # -inf without an object: no hover
 
 
-def _shake_top(scene: Scene, robot: Robot, T_top: np.ndarray, p: ProtocolParams) -> np.ndarray:
-    """``T_top`` raised until the held object clears the table at the bottom of the stroke.
+def _shake_top(
+    scene: Scene, robot: Robot, T_top: np.ndarray, p: ProtocolParams
+) -> tuple[np.ndarray, float]:
+    """``T_top`` raised until the held object clears the table at the bottom of the stroke,
+    and the clearance it then has, m.
 
     The object is taken where it is now in the tool frame and put under the tool at ``T_top``;
     the raise stops at the highest reachable top (found by bisection) when the clearance is
-    out of reach, so a long hanging object may still brush the table.
+    out of reach, so a long hanging object may still brush the table (negative clearance).
     """
-    d = scene.data
     pts = object_points(scene)
     if len(pts) == 0:
-        return T_top
+        return T_top, np.inf
+    d = scene.data
     R_wt, tcp = d.site_xmat[scene.tcp_site].reshape(3, 3), d.site_xpos[scene.tcp_site]
     # Lowest object point relative to the TCP once the tool is at T_top's orientation.
     below = float(((pts - tcp) @ R_wt @ T_top[:3, :3].T)[:, 2].min())
-    lowest_at_bottom = T_top[2, 3] - 2.0 * p.shake_amplitude + below
-    need = TABLE_TOP_Z + p.shake_table_clearance - lowest_at_bottom
-    if need <= 0.0:
-        return T_top
-    return _highest_reachable(robot, T_top, need)
+
+    def clearance(T: np.ndarray) -> float:
+        return T[2, 3] - 2.0 * p.shake_amplitude + below - TABLE_TOP_Z
+
+    need = p.shake_table_clearance - clearance(T_top)
+    if need > 0.0:
+        T_top = _highest_reachable(robot, T_top, need)
+    return T_top, clearance(T_top)
 
 
 def _highest_reachable(robot: Robot, T: np.ndarray, dz: float) -> np.ndarray:
@@ -392,26 +406,69 @@ def _rotate(trial: _Trial, mon: SlipMonitor) -> MotionResult:
     return robot.follow(path, robot.control_period, tick(mon))
 
 
+def _shake_plan(
+    trial: _Trial, R_tool: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """The shake with the tool held at ``R_tool`` (3, 3): the top of the stroke (raised for
+    table clearance), its joints, one cycle's joint path and its spacing, s, and the held
+    object's clearance above the table at the bottom of the stroke, m.
+
+    Raises:
+        UnreachableGraspError: if the top or the stroke has no IK solution.
+    """
+    robot, params = trial.robot, trial.params
+    T_top = np.eye(4)
+    T_top[:3, :3] = R_tool
+    T_top[:3, 3] = params.shake_centre
+    T_top[2, 3] += params.shake_amplitude
+    T_top, clearance = _shake_top(trial.scene, robot, T_top, params)
+    q_top = robot.ik_or_raise(T_top)
+    # The path is periodic: solve one cycle (it is repeated).
+    poses, dt = _shake_poses(T_top, dataclasses.replace(params, shake_cycles=1), 0.02)
+    cycle = robot.cartesian_path(poses, q0=q_top, max_error=0.01, exact_end=False)
+    return q_top, cycle, dt, clearance
+
+
+def _shake_choice(
+    trial: _Trial, T_grasp: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """:func:`_shake_plan` with the tool pointing down with the grasp's yaw, or, when that
+    leaves the held object less than ``shake_table_clearance`` above the table at the bottom
+    of the stroke (an object hanging far below the tool, e.g. a long pipe taken by a side grasp
+    at one end), with the tool as it was at the grasp, which holds the object as it lay, if that
+    is reachable and clears the table by more.
+
+    Raises:
+        UnreachableGraspError: if the tool-down top of the stroke has no IK solution and the
+            alternative is not used.
+    """
+    params = trial.params
+    plan = _shake_plan(trial, _downward_with_yaw(T_grasp[:3, :3]))
+    if params.shake_as_grasped and plan[3] < params.shake_table_clearance:
+        try:
+            alt = _shake_plan(trial, T_grasp[:3, :3])
+        except UnreachableGraspError:
+            return plan
+        if alt[3] > plan[3]:
+            return alt
+    return plan
+
+
 def _shake(trial: _Trial, T_grasp: np.ndarray, mon: SlipMonitor) -> MotionResult:
-    """Shake test motion: vertical, tool pointing down with the grasp's yaw, from the top.
+    """Shake test motion: the vertical stroke of :func:`_shake_choice`, from its top.
+
+    The excitation, a vertical sinusoid of the protocol's amplitude and peak acceleration, is
+    the same whichever tool orientation holds the object.
 
     Raises:
         UnreachableGraspError: if the top of the stroke has no IK solution.
     """
-    scene, robot, params, tick = trial.scene, trial.robot, trial.params, trial.tick
-    T_top = np.eye(4)
-    T_top[:3, :3] = _downward_with_yaw(T_grasp[:3, :3])
-    T_top[:3, 3] = params.shake_centre
-    T_top[2, 3] += params.shake_amplitude
-    T_top = _shake_top(scene, robot, T_top, params)
-    q_top = robot.ik_or_raise(T_top)
+    robot, params, tick = trial.robot, trial.params, trial.tick
+    q_top, cycle, dt, _ = _shake_choice(trial, T_grasp)
     r = robot.move_joints(q_top, speed=0.5, on_tick=tick(mon))
     if not r.completed:
         return r
     mon.restart_clock()
-    # The path is periodic: solve one cycle and repeat it.
-    poses, dt = _shake_poses(T_top, dataclasses.replace(params, shake_cycles=1), 0.02)
-    cycle = robot.cartesian_path(poses, q0=q_top, max_error=0.01, exact_end=False)
     path = np.concatenate([cycle] + [cycle[1:]] * (params.shake_cycles - 1))
     return robot.follow(path, dt, tick(mon))
 

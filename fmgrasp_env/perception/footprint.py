@@ -66,6 +66,7 @@ def footprint_points(
     table_z: float,
     cell: float,
     close_radius: float,
+    full_depth: int = 5,
 ) -> np.ndarray:
     """Points on the table plane filling the object's footprint, which no camera sees.
 
@@ -80,6 +81,8 @@ def footprint_points(
         table_z: table height, m.
         cell: raster cell of the footprint (the cloud's voxel size), m.
         close_radius: gaps in the section curves up to about twice this are bridged, m.
+        full_depth: the Poisson octree is complete to this depth (see
+            :class:`~fmgrasp_env.perception.reconstruct.ReconstructionParams`).
 
     Returns:
         ``(p, 3)`` table points (z = ``table_z``), one per footprint cell, m.
@@ -95,7 +98,7 @@ def footprint_points(
     extent = float(np.ptp(pts, axis=0).max()) * 1.1
     depth = int(np.clip(np.round(np.log2(extent / (2.0 * cell))), 5, 8))  # the section only
     mesh, _ = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
-        pcd, depth=depth, scale=1.1, linear_fit=False, n_threads=1
+        pcd, depth=depth, full_depth=full_depth, scale=1.1, linear_fit=False, n_threads=1
     )
     section = plane_section_points(
         np.asarray(mesh.vertices), np.asarray(mesh.triangles, dtype=np.int64), table_z, 0.5 * cell

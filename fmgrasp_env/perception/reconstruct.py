@@ -41,6 +41,10 @@ class ReconstructionParams:
         fallback_closing: gaps in that projection up to about twice this are bridged, m (the
             two sides of a lying cable leave an unseen strip between them).
         poisson_depth: octree depth; ``None`` chooses a cell of about 1.5 ``voxel_size``.
+        poisson_full_depth: depth to which the Poisson octree is complete, in this solve and
+            the footprint's (open3d's default 5). It puts a floor under the cost of every solve
+            (200 points: 50 ms at 4, 183 ms at 5); 3 saves 0.2 s per target, but moved the dev
+            split's oracle by 7 checks out of 192 (``docs/decisions.md``), so 5 stays.
         density_quantile: Poisson vertices below this density quantile are trimmed if they
             are also farther than ``trim_distance`` from every input point.
         trim_distance: see ``density_quantile``.
@@ -72,6 +76,7 @@ class ReconstructionParams:
     section_closing: float = 0.004
     fallback_closing: float = 0.01
     poisson_depth: int | None = None
+    poisson_full_depth: int = 5
     density_quantile: float = 0.01
     trim_distance: float = 0.02
     target_vertices: int = 3000
@@ -195,7 +200,10 @@ def _bottom_candidates(
     if not params.close_bottom:
         return [np.zeros((0, 3))]
     attempts = [
-        footprint_points(cloud, normals, table_z, params.voxel_size, params.section_closing)
+        footprint_points(
+            cloud, normals, table_z, params.voxel_size, params.section_closing,
+            full_depth=params.poisson_full_depth,
+        )  # fmt: skip
     ]
     # Fallback when the section misses a part: everything low over the table is bottom.
     attempts.append(
@@ -273,6 +281,7 @@ def _poisson_closed(
     poisson, density_o3d = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
         full,
         depth=depth,
+        full_depth=params.poisson_full_depth,
         scale=scale,
         linear_fit=False,
         n_threads=1,  # deterministic
