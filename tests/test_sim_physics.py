@@ -137,7 +137,7 @@ def test_shake_holds_a_long_object_as_grasped_when_tool_down_would_strike_the_ta
     trial, T_grasp = _held_bar(R_side, np.array([-0.23, 0.0, 0.0]))
     down = pr._shake_plan(trial, pr._downward_with_yaw(T_grasp[:3, :3]))
     assert down[3] < trial.params.shake_table_clearance
-    q_top, cycle, dt, clearance = pr._shake_choice(trial, T_grasp)
+    q_top, cycle, _, clearance = pr._shake_choice(trial, T_grasp)
     assert clearance > trial.params.shake_table_clearance and clearance > down[3]
     T_top = trial.robot.tcp_pose(q_top)
     np.testing.assert_allclose(T_top[:3, :3], T_grasp[:3, :3], atol=1e-2)
@@ -149,6 +149,22 @@ def test_shake_holds_a_long_object_as_grasped_when_tool_down_would_strike_the_ta
     q_off, _, _, clearance_off = pr._shake_choice(off, T_grasp)
     np.testing.assert_allclose(trial.robot.tcp_pose(q_off)[:3, 2], [0.0, 0.0, -1.0], atol=1e-2)
     assert clearance_off == pytest.approx(down[3], abs=2e-3)
+
+
+def test_turning_the_object_as_it_lay_about_the_vertical_keeps_its_clearance():
+    # The fallback turns the as-grasped tool about world z until the arm reaches the stroke:
+    # every turn it reaches gives the object the same clearance (heights do not change).
+    R_side = np.column_stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+    trial, T_grasp = _held_bar(R_side, np.array([-0.23, 0.0, 0.0]))
+    clearances = []
+    for turn in pr._AS_GRASPED_TURNS:
+        try:
+            plan = pr._shake_plan(trial, pr._rotz(turn) @ T_grasp[:3, :3])
+        except pr.UnreachableGraspError:
+            continue
+        clearances.append(plan[3])
+    assert len(clearances) >= 2
+    assert max(clearances) - min(clearances) < 2e-3  # the raise's bisection and IK: ~1 mm
 
 
 def test_shake_stays_tool_down_when_that_clears_the_table():

@@ -23,13 +23,14 @@ of the stroke, as far as the arm reaches (with the tool down the wrist's 120° l
 top at about 0.72 m), so that an object hanging far below the grasp does not strike the table
 at each bottom of the stroke. When even the highest top leaves it too low (a long object taken
 at one end by a side grasp hangs below the tool pointing down), the same vertical stroke is
-made with the tool as it was at the grasp, which holds the object as it lay, if that clears
-the table by more (``shake_as_grasped``). A test that fails after the object touched the table
-says so. Its
-peak TCP speed (A ω ≈ 1.6 m/s) is above what the real iiwa reaches, so the shake is the one
-motion that is not held to the data-sheet axis speeds. The "90-90" configuration is not defined
-in the paper; we use joint 4 at −90° with the rest at 0 (:data:`Q_9090`), so joint 7 turns the
-object about a horizontal axis and gravity sweeps across the grasp.
+made with the tool as it was at the grasp, which holds the object as it lay (turned about the
+vertical by a quarter or half turn where the arm cannot reach the stroke otherwise), if that
+clears the table by more (``shake_as_grasped``). A test that fails after the object touched the
+table says so. Its peak TCP speed (A ω ≈ 1.6 m/s) is above what the real iiwa reaches, so the
+shake is the one motion that is not held to the data-sheet axis speeds. The "90-90"
+configuration is not defined in the paper; we use joint 4 at −90° with the rest at 0
+(:data:`Q_9090`), so joint 7 turns the object about a horizontal axis and gravity sweeps across
+the grasp.
 
 Part test: both finger contact points (force-weighted mean of MuJoCo's contacts between each pad
 and the object, at the settled grasp) are taken to the object frame; it passes when the mesh
@@ -95,8 +96,9 @@ class ProtocolParams:
             when the object hangs far below the grasp: struck against the table at each bottom,
             it would be knocked loose by a collision rather than fail by slip.
         shake_as_grasped: when the raise cannot give that clearance with the tool pointing
-            down, shake with the tool as it was at the grasp (the object as it lay) if that
-            clears the table by more; False always shakes tool down.
+            down, shake with the tool as it was at the grasp (the object as it lay, turned
+            about the vertical where the arm needs it) if that clears the table by more; False
+            always shakes tool down.
         hold_time: pause after each test before it is judged, s.
         hover_clearance: the approach first goes to the pre-grasp raised to this height above
             the top of the object (when the pre-grasp is lower), then straight down to it, m.
@@ -222,6 +224,12 @@ def _rotation_path(q_start: np.ndarray, a0: float, a1: float, speed: float, dt: 
     path = np.repeat(q_start[None], len(t), axis=0)
     path[:, 6] = a0 + s * (a1 - a0)
     return path
+
+
+def _rotz(angle: float) -> np.ndarray:
+    """``(3, 3)`` rotation by ``angle`` (rad) about world z."""
+    c, si = np.cos(angle), np.sin(angle)
+    return np.array([[c, -si, 0.0], [si, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def _downward_with_yaw(R_world_tool: np.ndarray) -> np.ndarray:
@@ -406,9 +414,7 @@ def _rotate(trial: _Trial, mon: SlipMonitor) -> MotionResult:
     return robot.follow(path, robot.control_period, tick(mon))
 
 
-def _shake_plan(
-    trial: _Trial, R_tool: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, float, float]:
+def _shake_plan(trial: _Trial, R_tool: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
     """The shake with the tool held at ``R_tool`` (3, 3): the top of the stroke (raised for
     table clearance), its joints, one cycle's joint path and its spacing, s, and the held
     object's clearance above the table at the bottom of the stroke, m.
@@ -429,14 +435,20 @@ def _shake_plan(
     return q_top, cycle, dt, clearance
 
 
+#: Turns about the vertical tried, in order, for the shake with the object as it lay (a turn
+#: about world z keeps every point's height, so the clearance, and changes only the reach), rad.
+_AS_GRASPED_TURNS = (0.0, np.pi / 2, -np.pi / 2, np.pi)
+
+
 def _shake_choice(
     trial: _Trial, T_grasp: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, float, float]:
     """:func:`_shake_plan` with the tool pointing down with the grasp's yaw, or, when that
     leaves the held object less than ``shake_table_clearance`` above the table at the bottom
     of the stroke (an object hanging far below the tool, e.g. a long pipe taken by a side grasp
-    at one end), with the tool as it was at the grasp, which holds the object as it lay, if that
-    is reachable and clears the table by more.
+    at one end), with the tool as it was at the grasp, which holds the object as it lay, if
+    that clears the table by more. The object as it lay is turned about the vertical
+    (:data:`_AS_GRASPED_TURNS`) until the arm reaches the whole stroke.
 
     Raises:
         UnreachableGraspError: if the tool-down top of the stroke has no IK solution and the
@@ -444,13 +456,14 @@ def _shake_choice(
     """
     params = trial.params
     plan = _shake_plan(trial, _downward_with_yaw(T_grasp[:3, :3]))
-    if params.shake_as_grasped and plan[3] < params.shake_table_clearance:
+    if not params.shake_as_grasped or plan[3] >= params.shake_table_clearance:
+        return plan
+    for turn in _AS_GRASPED_TURNS:
         try:
-            alt = _shake_plan(trial, T_grasp[:3, :3])
+            alt = _shake_plan(trial, _rotz(turn) @ T_grasp[:3, :3])
         except UnreachableGraspError:
-            return plan
-        if alt[3] > plan[3]:
-            return alt
+            continue
+        return alt if alt[3] > plan[3] else plan
     return plan
 
 

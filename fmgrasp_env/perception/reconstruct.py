@@ -199,12 +199,11 @@ def _bottom_candidates(
     """Table points ``(b, 3)`` to add under the object, one set per meshing attempt, in order."""
     if not params.close_bottom:
         return [np.zeros((0, 3))]
-    attempts = [
-        footprint_points(
-            cloud, normals, table_z, params.voxel_size, params.section_closing,
-            full_depth=params.poisson_full_depth,
-        )  # fmt: skip
-    ]
+    first = footprint_points(
+        cloud, normals, table_z, params.voxel_size, params.section_closing,
+        full_depth=params.poisson_full_depth,
+    )  # fmt: skip
+    attempts = [first]
     # Fallback when the section misses a part: everything low over the table is bottom.
     attempts.append(
         np.concatenate(
