@@ -16,10 +16,7 @@ ablation removed three grasp stages and FM's table-top prior: only the cpd row m
 no longer widen, so its pads miss the pliers' contacts: no contact error, slip 3.1 → 0.2 mm,
 still the same failure); and re-recorded after the correspondence speed work of issue #16
 (fewer growth iterations, coarser symmetry probes): the fm row's diagnostics moved in the third
-digit (region residual 1.909 → 1.891 mm, slip 6.644 → 6.643 mm), no outcome changed; and
-re-recorded when the shake began holding the object as grasped where tool down it would hang
-too low to clear the table (the teddy held by its arm): the teddy oracle row's shake moved (slip
-6.575 → 6.580 mm, 0.2619 → 0.2620 rad), still the same failure. Running
+digit (region residual 1.909 → 1.891 mm, slip 6.644 → 6.643 mm), no outcome changed. Running
 the same trials must give the same rows, to the digit: a change that moves any of them changes
 behaviour and must say so, re-recording the file with the reason in its commit.
 """

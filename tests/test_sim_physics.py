@@ -99,15 +99,15 @@ def test_unreachable_grasp_is_reported_not_raised():
     assert not res.reached and res.failure.startswith("unreachable")
 
 
-def _held_bar(R_object_tool: np.ndarray, tcp_object: np.ndarray):
-    """A 0.5 m bar in the gripper: the arm 0.25 m above a grasp of the bar lying along world y
+def _held_bar(R_object_tool: np.ndarray, tcp_object: np.ndarray, length: float = 0.5):
+    """A bar (``length`` m, default 0.5) in the gripper: the arm 0.25 m above a grasp of the bar lying along world y
     at x = 0.55 m, the bar placed so that the tool holds it at ``tcp_object`` with orientation
     ``R_object_tool`` (no physics step)."""
     import mujoco
 
     from fmgrasp_env.sim.robot import Robot
 
-    bar = scn.bar_prop(length=0.5, width=0.03, height=0.03, mass=0.3)
+    bar = scn.bar_prop(length=length, width=0.03, height=0.03, mass=0.3)
     sc = scn.build_scene(bar, seed=0)
     robot = Robot(sc)
     T_ot = np.eye(4)
@@ -136,9 +136,9 @@ def test_shake_holds_a_long_object_as_grasped_when_tool_down_would_strike_the_ta
     R_side = np.column_stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
     trial, T_grasp = _held_bar(R_side, np.array([-0.23, 0.0, 0.0]))
     down = pr._shake_plan(trial, pr._downward_with_yaw(T_grasp[:3, :3]))
-    assert down[3] < trial.params.shake_table_clearance
-    q_top, cycle, _, clearance = pr._shake_choice(trial, T_grasp)
-    assert clearance > trial.params.shake_table_clearance and clearance > down[3]
+    assert not down.cleared and down.clearance < trial.params.shake_table_clearance
+    q_top, cycle, _, clearance, _ = pr._shake_choice(trial, T_grasp)
+    assert clearance > trial.params.shake_table_clearance and clearance > down.clearance
     T_top = trial.robot.tcp_pose(q_top)
     np.testing.assert_allclose(T_top[:3, :3], T_grasp[:3, :3], atol=1e-2)
     # The same vertical stroke: the cycle's TCP heights span twice the amplitude.
@@ -146,9 +146,9 @@ def test_shake_holds_a_long_object_as_grasped_when_tool_down_would_strike_the_ta
     assert max(z) - min(z) == pytest.approx(2 * trial.params.shake_amplitude, abs=0.01)
     # Switched off, the shake stays tool down however low the bar hangs.
     off = dataclasses.replace(trial, params=pr.ProtocolParams(shake_as_grasped=False))
-    q_off, _, _, clearance_off = pr._shake_choice(off, T_grasp)
+    q_off, _, _, clearance_off, _ = pr._shake_choice(off, T_grasp)
     np.testing.assert_allclose(trial.robot.tcp_pose(q_off)[:3, 2], [0.0, 0.0, -1.0], atol=1e-2)
-    assert clearance_off == pytest.approx(down[3], abs=2e-3)
+    assert clearance_off == pytest.approx(down.clearance, abs=2e-3)
 
 
 def test_turning_the_object_as_it_lay_about_the_vertical_keeps_its_clearance():
@@ -162,17 +162,29 @@ def test_turning_the_object_as_it_lay_about_the_vertical_keeps_its_clearance():
             plan = pr._shake_plan(trial, pr._rotz(turn) @ T_grasp[:3, :3])
         except pr.UnreachableGraspError:
             continue
-        clearances.append(plan[3])
+        clearances.append(plan.clearance)
     assert len(clearances) >= 2
     assert max(clearances) - min(clearances) < 2e-3  # the raise's bisection and IK: ~1 mm
+
+
+def test_shake_stays_tool_down_when_the_raise_reaches_the_clearance():
+    # A 0.205 m bar held 2 cm from its end by a side grasp hangs 0.18 m below the tool pointing
+    # down: the stroke is raised by about 1 cm, which the arm reaches, and its clearance lands on
+    # the 3 cm target only to within rounding (0.029999999999999943 m here). That is a cleared
+    # stroke: the shake stays tool down rather than switching to the as-grasped hold.
+    R_side = np.column_stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+    trial, T_grasp = _held_bar(R_side, np.array([-0.0825, 0.0, 0.0]), length=0.205)
+    q_top, _, _, clearance, cleared = pr._shake_choice(trial, T_grasp)
+    assert cleared and clearance == pytest.approx(trial.params.shake_table_clearance, abs=1e-3)
+    np.testing.assert_allclose(trial.robot.tcp_pose(q_top)[:3, 2], [0.0, 0.0, -1.0], atol=1e-2)
 
 
 def test_shake_stays_tool_down_when_that_clears_the_table():
     # A top grasp at the bar's centre: tool down it lies flat, well clear of the table.
     R_top = np.diag([-1.0, 1.0, -1.0])
     trial, T_grasp = _held_bar(R_top, np.array([0.0, 0.0, 0.005]))
-    q_top, _, _, clearance = pr._shake_choice(trial, T_grasp)
-    assert clearance > trial.params.shake_table_clearance
+    q_top, _, _, clearance, cleared = pr._shake_choice(trial, T_grasp)
+    assert cleared and clearance > trial.params.shake_table_clearance
     T_top = trial.robot.tcp_pose(q_top)
     np.testing.assert_allclose(T_top[:3, 2], [0.0, 0.0, -1.0], atol=1e-2)
 
@@ -201,8 +213,9 @@ def test_shake_is_raised_until_a_hanging_object_clears_the_table(height):
     T_top = np.eye(4)
     T_top[:3, :3] = pr._downward_with_yaw(T_grasp[:3, :3])
     T_top[:3, 3] = np.add(p.shake_centre, [0.0, 0.0, p.shake_amplitude])  # bottom at 0.20 m
-    top, clearance = pr._shake_top(sc, robot, T_top, p)
+    top, clearance, cleared = pr._shake_top(sc, robot, T_top, p)
     np.testing.assert_array_equal(top[:3, :3], T_top[:3, :3])
+    assert cleared == (height < 0.3)
     lowest = top[2, 3] - 2 * p.shake_amplitude - (height - 0.02)
     assert clearance == pytest.approx(lowest, abs=1e-3)  # collision geometry vs nominal box
 
@@ -215,6 +228,12 @@ def test_shake_is_raised_until_a_hanging_object_clears_the_table(height):
         assert top[2, 3] == T_top[2, 3]
     elif height == 0.20:  # 2 cm above the table at the default bottom: raised by 1 cm
         assert lowest == pytest.approx(p.shake_table_clearance, abs=1.5e-3)  # IK: 1 mm
+        # Raised exactly as far as asked, the shake stays tool down (its clearance lands on
+        # the target only to within rounding, which must not trigger the as-grasped hold).
+        trial = pr._Trial(sc, robot, p, None)
+        q_top, _, _, _, kept = pr._shake_choice(trial, T_grasp)
+        assert kept
+        np.testing.assert_allclose(robot.tcp_pose(q_top)[:3, 2], [0.0, 0.0, -1.0], atol=1e-2)
     else:  # would need 0.85 m, past the wrist's reach with the tool down: as high as it goes
         assert top[2, 3] > T_top[2, 3] and robot.ik(top).converged
         assert not robot.ik(up(0.01)).converged and lowest < 0.0

@@ -168,17 +168,19 @@ def _object_top(scene: Scene) -> float:
 
 def _shake_top(
     scene: Scene, robot: Robot, T_top: np.ndarray, p: ProtocolParams
-) -> tuple[np.ndarray, float]:
-    """``T_top`` raised until the held object clears the table at the bottom of the stroke,
-    and the clearance it then has, m.
+) -> tuple[np.ndarray, float, bool]:
+    """``T_top`` raised until the held object clears the table at the bottom of the stroke; the
+    clearance it then has, m; and whether that is the full ``shake_table_clearance``.
 
     The object is taken where it is now in the tool frame and put under the tool at ``T_top``;
     the raise stops at the highest reachable top (found by bisection) when the clearance is
-    out of reach, so a long hanging object may still brush the table (negative clearance).
+    out of reach, so a long hanging object may still brush the table (negative clearance). The
+    flag says whether the raise was needed only as far as the arm reaches (no float comparison
+    of the clearance with its target: a full raise lands on it to within rounding).
     """
     pts = object_points(scene)
     if len(pts) == 0:
-        return T_top, np.inf
+        return T_top, np.inf, True
     d = scene.data
     R_wt, tcp = d.site_xmat[scene.tcp_site].reshape(3, 3), d.site_xpos[scene.tcp_site]
     # Lowest object point relative to the TCP once the tool is at T_top's orientation.
@@ -188,13 +190,15 @@ def _shake_top(
         return T[2, 3] - 2.0 * p.shake_amplitude + below - TABLE_TOP_Z
 
     need = p.shake_table_clearance - clearance(T_top)
+    cleared = True
     if need > 0.0:
-        T_top = _highest_reachable(robot, T_top, need)
-    return T_top, clearance(T_top)
+        T_top, cleared = _highest_reachable(robot, T_top, need)
+    return T_top, clearance(T_top), cleared
 
 
-def _highest_reachable(robot: Robot, T: np.ndarray, dz: float) -> np.ndarray:
-    """``T`` raised along world z by ``dz``, or by as much of it as the IK reaches (bisection)."""
+def _highest_reachable(robot: Robot, T: np.ndarray, dz: float) -> tuple[np.ndarray, bool]:
+    """``T`` raised along world z by ``dz``, or by as much of it as the IK reaches (bisection),
+    and whether the whole ``dz`` was reached."""
 
     def raised(h: float) -> np.ndarray:
         out = T.copy()
@@ -202,12 +206,12 @@ def _highest_reachable(robot: Robot, T: np.ndarray, dz: float) -> np.ndarray:
         return out
 
     if robot.ik(raised(dz)).converged:
-        return raised(dz)
+        return raised(dz), True
     lo, hi = 0.0, dz
     for _ in range(6):
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if robot.ik(raised(mid)).converged else (lo, mid)
-    return raised(lo)
+    return raised(lo), False
 
 
 def _rotation_path(q_start: np.ndarray, a0: float, a1: float, speed: float, dt: float):
@@ -403,7 +407,7 @@ def _rotate(trial: _Trial, mon: SlipMonitor) -> MotionResult:
     T_now = robot.tcp_reference()
     dz = float(robot.tcp_pose(q_rot)[2, 3] - T_now[2, 3])
     if dz > _MIN_CARRY:
-        r = _carry(trial, T_now, _highest_reachable(robot, T_now, dz), mon)
+        r = _carry(trial, T_now, _highest_reachable(robot, T_now, dz)[0], mon)
         if r is not None and not r.completed:
             return r
     r = robot.move_joints(q_rot, speed=0.5, on_tick=tick(mon))
@@ -414,10 +418,23 @@ def _rotate(trial: _Trial, mon: SlipMonitor) -> MotionResult:
     return robot.follow(path, robot.control_period, tick(mon))
 
 
-def _shake_plan(trial: _Trial, R_tool: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
-    """The shake with the tool held at ``R_tool`` (3, 3): the top of the stroke (raised for
-    table clearance), its joints, one cycle's joint path and its spacing, s, and the held
-    object's clearance above the table at the bottom of the stroke, m.
+class _ShakePlan(NamedTuple):
+    """One way of holding the object for the shake (:func:`_shake_plan`)."""
+
+    q_top: np.ndarray
+    """``(7,)`` joints at the top of the stroke."""
+    cycle: np.ndarray
+    """``(k, 7)`` joint path of one period, from the top."""
+    dt: float
+    """Spacing of the path's waypoints, s."""
+    clearance: float
+    """The held object's height above the table at the bottom of the stroke, m."""
+    cleared: bool
+    """The top was raised as far as ``shake_table_clearance`` asks (or needed no raise)."""
+
+
+def _shake_plan(trial: _Trial, R_tool: np.ndarray) -> _ShakePlan:
+    """The shake with the tool held at ``R_tool`` (3, 3), its top raised for table clearance.
 
     Raises:
         UnreachableGraspError: if the top or the stroke has no IK solution.
@@ -427,43 +444,40 @@ def _shake_plan(trial: _Trial, R_tool: np.ndarray) -> tuple[np.ndarray, np.ndarr
     T_top[:3, :3] = R_tool
     T_top[:3, 3] = params.shake_centre
     T_top[2, 3] += params.shake_amplitude
-    T_top, clearance = _shake_top(trial.scene, robot, T_top, params)
+    T_top, clearance, cleared = _shake_top(trial.scene, robot, T_top, params)
     q_top = robot.ik_or_raise(T_top)
     # The path is periodic: solve one cycle (it is repeated).
     poses, dt = _shake_poses(T_top, dataclasses.replace(params, shake_cycles=1), 0.02)
     cycle = robot.cartesian_path(poses, q0=q_top, max_error=0.01, exact_end=False)
-    return q_top, cycle, dt, clearance
+    return _ShakePlan(q_top, cycle, dt, clearance, cleared)
 
 
-#: Turns about the vertical tried, in order, for the shake with the object as it lay (a turn
-#: about world z keeps every point's height, so the clearance, and changes only the reach), rad.
+#: Turns about the vertical tried, in order, for the shake with the object as it lay: a turn
+#: about world z keeps every point's height above the TCP and changes only the reach, rad.
 _AS_GRASPED_TURNS = (0.0, np.pi / 2, -np.pi / 2, np.pi)
 
 
-def _shake_choice(
-    trial: _Trial, T_grasp: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, float, float]:
-    """:func:`_shake_plan` with the tool pointing down with the grasp's yaw, or, when that
-    leaves the held object less than ``shake_table_clearance`` above the table at the bottom
-    of the stroke (an object hanging far below the tool, e.g. a long pipe taken by a side grasp
-    at one end), with the tool as it was at the grasp, which holds the object as it lay, if
-    that clears the table by more. The object as it lay is turned about the vertical
-    (:data:`_AS_GRASPED_TURNS`) until the arm reaches the whole stroke.
+def _shake_choice(trial: _Trial, T_grasp: np.ndarray) -> _ShakePlan:
+    """:func:`_shake_plan` with the tool pointing down with the grasp's yaw, or, when the arm
+    cannot raise that stroke far enough for ``shake_table_clearance`` (an object hanging far
+    below the tool, e.g. a long pipe taken by a side grasp at one end), with the tool as it was
+    at the grasp, which holds the object as it lay: the first of :data:`_AS_GRASPED_TURNS`
+    about the vertical whose stroke the arm reaches, if its object clears the table by more.
 
     Raises:
-        UnreachableGraspError: if the tool-down top of the stroke has no IK solution and the
-            alternative is not used.
+        UnreachableGraspError: if the tool-down stroke (its top or its path) has no IK solution;
+            the alternative is then not tried.
     """
     params = trial.params
     plan = _shake_plan(trial, _downward_with_yaw(T_grasp[:3, :3]))
-    if not params.shake_as_grasped or plan[3] >= params.shake_table_clearance:
+    if not params.shake_as_grasped or plan.cleared:
         return plan
     for turn in _AS_GRASPED_TURNS:
         try:
             alt = _shake_plan(trial, _rotz(turn) @ T_grasp[:3, :3])
         except UnreachableGraspError:
             continue
-        return alt if alt[3] > plan[3] else plan
+        return alt if alt.clearance > plan.clearance else plan
     return plan
 
 
@@ -474,10 +488,10 @@ def _shake(trial: _Trial, T_grasp: np.ndarray, mon: SlipMonitor) -> MotionResult
     the same whichever tool orientation holds the object.
 
     Raises:
-        UnreachableGraspError: if the top of the stroke has no IK solution.
+        UnreachableGraspError: if the stroke (its top or its path) has no IK solution.
     """
     robot, params, tick = trial.robot, trial.params, trial.tick
-    q_top, cycle, dt, _ = _shake_choice(trial, T_grasp)
+    q_top, cycle, dt, _, _ = _shake_choice(trial, T_grasp)
     r = robot.move_joints(q_top, speed=0.5, on_tick=tick(mon))
     if not r.completed:
         return r
