@@ -153,7 +153,8 @@ def test_shake_holds_a_long_object_as_grasped_when_tool_down_would_strike_the_ta
 
 def test_turning_the_object_as_it_lay_about_the_vertical_keeps_its_clearance():
     # The fallback turns the as-grasped tool about world z until the arm reaches the stroke:
-    # every turn it reaches gives the object the same clearance (heights do not change).
+    # every turn it reaches gives the object the same clearance (heights do not change; a turn
+    # about any other axis would tilt the side-held bar and change them).
     R_side = np.column_stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
     trial, T_grasp = _held_bar(R_side, np.array([-0.23, 0.0, 0.0]))
     clearances = []
