@@ -9,6 +9,7 @@ import pytest
 
 from fmgrasp_env.envs import measures as ms
 from fmgrasp_env.envs import protocol as pr
+from fmgrasp_env.frames import rot_z
 from fmgrasp_env.sim import scene as scn
 
 
@@ -160,7 +161,7 @@ def test_turning_the_object_as_it_lay_about_the_vertical_keeps_its_clearance():
     clearances = []
     for turn in pr._AS_GRASPED_TURNS:
         try:
-            plan = pr._shake_plan(trial, pr._rotz(turn) @ T_grasp[:3, :3])
+            plan = pr._shake_plan(trial, rot_z(turn) @ T_grasp[:3, :3])
         except pr.UnreachableGraspError:
             continue
         clearances.append(plan.clearance)

@@ -59,6 +59,7 @@ from fmgrasp_env.envs.measures import (
     part_test,
 )
 from fmgrasp_env.errors import FMGraspError, UnreachableGraspError
+from fmgrasp_env.frames import rot_z
 from fmgrasp_env.sim.robot import MotionResult, Robot, TickCallback, quintic
 from fmgrasp_env.sim.scene import TABLE_TOP_Z, Scene
 
@@ -228,12 +229,6 @@ def _rotation_path(q_start: np.ndarray, a0: float, a1: float, speed: float, dt: 
     path = np.repeat(q_start[None], len(t), axis=0)
     path[:, 6] = a0 + s * (a1 - a0)
     return path
-
-
-def _rotz(angle: float) -> np.ndarray:
-    """``(3, 3)`` rotation by ``angle`` (rad) about world z."""
-    c, si = np.cos(angle), np.sin(angle)
-    return np.array([[c, -si, 0.0], [si, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def _downward_with_yaw(R_world_tool: np.ndarray) -> np.ndarray:
@@ -474,7 +469,7 @@ def _shake_choice(trial: _Trial, T_grasp: np.ndarray) -> _ShakePlan:
         return plan
     for turn in _AS_GRASPED_TURNS:
         try:
-            alt = _shake_plan(trial, _rotz(turn) @ T_grasp[:3, :3])
+            alt = _shake_plan(trial, rot_z(turn) @ T_grasp[:3, :3])
         except UnreachableGraspError:
             continue
         return alt if alt.clearance > plan.clearance else plan

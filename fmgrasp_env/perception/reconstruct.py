@@ -43,8 +43,8 @@ class ReconstructionParams:
         poisson_depth: octree depth; ``None`` chooses a cell of about 1.5 ``voxel_size``.
         poisson_full_depth: depth to which the Poisson octree is complete, in this solve and
             the footprint's (open3d's default 5). It puts a floor under the cost of every solve
-            (200 points: 50 ms at 4, 183 ms at 5); 3 saves 0.2 s per target, but moved the dev
-            split's oracle by 7 checks out of 192 (``docs/decisions.md``), so 5 stays.
+            (200 points: 50 ms at 4, 183 ms at 5); 3 saves 0.2 s per target, but cost the dev
+            split's oracle 9 of its 192 checks (``docs/decisions.md``), so 5 stays.
         density_quantile: Poisson vertices below this density quantile are trimmed if they
             are also farther than ``trim_distance`` from every input point.
         trim_distance: see ``density_quantile``.
@@ -199,27 +199,15 @@ def _bottom_candidates(
     """Table points ``(b, 3)`` to add under the object, one set per meshing attempt, in order."""
     if not params.close_bottom:
         return [np.zeros((0, 3))]
-    first = footprint_points(
+    section = footprint_points(
         cloud, normals, table_z, params.voxel_size, params.section_closing,
         full_depth=params.poisson_full_depth,
     )  # fmt: skip
-    attempts = [first]
     # Fallback when the section misses a part: everything low over the table is bottom.
-    attempts.append(
-        np.concatenate(
-            [
-                attempts[0],
-                projection_footprint(
-                    cloud,
-                    table_z,
-                    params.fallback_height,
-                    params.voxel_size,
-                    params.fallback_closing,
-                ),
-            ]
-        )
+    low = projection_footprint(
+        cloud, table_z, params.fallback_height, params.voxel_size, params.fallback_closing
     )
-    return attempts
+    return [section, np.concatenate([section, low])]
 
 
 def _first_closed_surface(

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from fmgrasp_env.errors import PerceptionError
+from fmgrasp_env.frames import rot_z
 from fmgrasp_env.perception.camera import DepthNoise, DepthView, intrinsics, noisy_depth
 
 if TYPE_CHECKING:
@@ -257,9 +258,8 @@ def _render(
 
 def _rotz(angle: float) -> np.ndarray:
     """``(4, 4)`` rotation by ``angle`` (rad) about z."""
-    c, s = np.cos(angle), np.sin(angle)
     T = np.eye(4)
-    T[:2, :2] = [[c, -s], [s, c]]
+    T[:3, :3] = rot_z(angle)
     return T
 
 

@@ -19,6 +19,7 @@ import mujoco
 import numpy as np
 
 from fmgrasp_env.errors import SceneError
+from fmgrasp_env.frames import rot_z
 from fmgrasp_env.paths import model_path
 from fmgrasp_env.sim.gripper import PG70
 
@@ -193,8 +194,7 @@ def random_object_pose(
     y = rng.uniform(*placement.y_range)
     yaw = rng.uniform(*placement.yaw_range)
     T = np.eye(4)
-    c, s = np.cos(yaw), np.sin(yaw)
-    T[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    T[:3, :3] = rot_z(yaw)
     T[:3, 3] = [x, y, z]
     return T
 

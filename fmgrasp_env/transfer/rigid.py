@@ -12,7 +12,7 @@ import numpy as np
 
 from correspondence.symmetry import kabsch as _kabsch_rt
 from fmgrasp_env.errors import EmptyRegionError
-from fmgrasp_env.frames import transform_points
+from fmgrasp_env.frames import rot_z, transform_points
 
 __all__ = [
     "SLENDER_RATIO",
@@ -189,6 +189,4 @@ def refit_statistics(T: np.ndarray, P: np.ndarray, Q: np.ndarray, threshold: flo
 
 def yaw_rotation(R: np.ndarray) -> np.ndarray:
     """The rotation about world z closest in yaw to ``R (3, 3)`` (its tilt dropped)."""
-    yaw = float(np.arctan2(R[1, 0] - R[0, 1], R[0, 0] + R[1, 1]))
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return rot_z(float(np.arctan2(R[1, 0] - R[0, 1], R[0, 0] + R[1, 1])))
