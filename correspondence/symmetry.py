@@ -27,6 +27,12 @@ Criteria (``FMOptions.symmetry``):
 * ``"upright"``: both shapes rest on a horizontal support (world z up): the smallest RMS
   difference of height above the lowest point between matched vertices, per sqrt(area). It is
   blind to yaw and to where the object stands, and it separates top from bottom.
+* ``"yaw"``: both shapes rest on a horizontal support (world z up) at unknown places and
+  headings: the smallest RMS residual per sqrt(area) of the matched points after the best
+  turn about the vertical and translation (:func:`yaw_residual`). Unlike ``"extrinsic"`` it does
+  not assume the two placements agree; unlike ``"upright"`` it sees a swap of two halves
+  side by side on the support (an in-plane mirror image is no turn about the vertical). A
+  turn about the vertical itself (a straight tube lying end for end) stays invisible to it.
 * ``"off"``: no candidates.
 """
 
@@ -47,10 +53,11 @@ __all__ = [
     "kabsch",
     "rigid_residual",
     "sign_flip_candidates",
+    "yaw_residual",
 ]
 
 #: Valid values of ``FMOptions.symmetry``.
-SYMMETRY_CRITERIA = ("extrinsic", "landmarks", "energy", "upright", "off")
+SYMMETRY_CRITERIA = ("extrinsic", "landmarks", "energy", "upright", "yaw", "off")
 
 
 def sign_flip_candidates(C_ts: np.ndarray, evals_s: np.ndarray, n_flips: int) -> list[np.ndarray]:
@@ -112,6 +119,36 @@ def rigid_residual(
     return float(np.sqrt(res) / np.sqrt(target.area))
 
 
+def yaw_residual(
+    source: Mesh,
+    target: Mesh,
+    target_to_source: np.ndarray,
+    *,
+    target_ids: np.ndarray | None = None,
+) -> float:
+    """RMS residual of the best turn about world z and translation of the matched source
+    points onto the target, / √area (a Kabsch fit restricted to rotations about the vertical).
+
+    Args:
+        source: source mesh.
+        target: target mesh.
+        target_to_source: ``(q,)`` matches of the target vertices ``target_ids``.
+        target_ids: ``(q,)`` target vertices (default all).
+    """
+    P = source.vertices[target_to_source]
+    Q = target.vertices if target_ids is None else target.vertices[target_ids]
+    p, q = P - P.mean(axis=0), Q - Q.mean(axis=0)
+    # The angle maximising Σ q · R(θ) p over the xy components.
+    a = float(np.sum(p[:, 0] * q[:, 0] + p[:, 1] * q[:, 1]))
+    b = float(np.sum(p[:, 0] * q[:, 1] - p[:, 1] * q[:, 0]))
+    theta = np.arctan2(b, a)
+    c, s = np.cos(theta), np.sin(theta)
+    x = c * p[:, 0] - s * p[:, 1] - q[:, 0]
+    y = s * p[:, 0] + c * p[:, 1] - q[:, 1]
+    res = np.mean(x**2 + y**2 + (p[:, 2] - q[:, 2]) ** 2)
+    return float(np.sqrt(res) / np.sqrt(target.area))
+
+
 def displacement(
     source: Mesh,
     target: Mesh,
@@ -169,6 +206,8 @@ def choose_candidate(
     for t2s in target_to_source:
         if criterion == "extrinsic":
             scores.append(displacement(source, target, t2s, target_ids=ids))
+        elif criterion == "yaw":
+            scores.append(yaw_residual(source, target, t2s, target_ids=ids))
         elif criterion == "upright":
             d = h_s[t2s] - h_t
             scores.append(float(np.sqrt(np.mean(d**2)) / np.sqrt(source.area)))

@@ -39,3 +39,27 @@ def test_upright_options_are_validated():
             method="fm",
             symmetry="sideways",
         )
+
+
+def test_yaw_residual_ignores_heading_and_place_but_sees_a_turned_over_object():
+    from correspondence.symmetry import choose_candidate, yaw_residual
+
+    src = load_object("pliers", 0).mesh
+    tgt, order = _yawed_shuffled(src, yaw=2.1, seed=1)
+    truth = order
+    assert yaw_residual(src, tgt, truth) < 1e-9  # a turn about z and a shift: no residual
+    # The pliers turned over about its long axis (its halves swapped, top to bottom): a proper
+    # rotation, so a free rigid fit undoes it, while a turn about the vertical cannot.
+    v = src.vertices - src.vertices.mean(axis=0)
+    axis = np.linalg.svd(v, full_matrices=False)[2][0]
+    R = 2.0 * np.outer(axis, axis) - np.eye(3)  # half turn about the long axis
+    from scipy.spatial import cKDTree
+
+    over = cKDTree(v @ R.T).query(v[truth])[1]  # each target vertex -> its turned-over partner
+    assert yaw_residual(src, tgt, over) > 10 * yaw_residual(src, tgt, truth) + 0.05
+    best, _ = choose_candidate([over, truth], src, tgt, criterion="yaw")
+    assert best == 1
+    # The fixed-frame "extrinsic" score of the same two candidates is dominated by the
+    # placement: both are far off, and it cannot be trusted to rank them.
+    _, far = choose_candidate([over, truth], src, tgt, criterion="extrinsic")
+    assert min(far) > 0.2

@@ -4,7 +4,8 @@ Each variant is the policy name with one stage left out (``fm-ring_vote``, ``fm-
 :func:`~fmgrasp_env.transfer.policies.make_policy`): the transfer stages of
 :data:`~fmgrasp_env.transfer.params.STAGES` and the correspondence's own switches
 (:attr:`~fmgrasp_env.transfer.policies.FunctionalMapPolicy.switches`: the orientation term,
-the symmetry-candidate ranking, the map's consistency with its inverse). They
+the heights above the table among the descriptors, the symmetry-candidate ranking, the map's
+consistency with its inverse). They
 run on the ``test`` and ``validation`` splits by default, beside the full policy and the oracle
 (whose trials attribute the failures), and the table gives, per split and variant, the four
 success rates, the change against the full policy in trials, the flip count (region matches
