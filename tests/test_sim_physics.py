@@ -181,6 +181,25 @@ def test_shake_stays_tool_down_when_the_raise_reaches_the_clearance():
     np.testing.assert_allclose(trial.robot.tcp_pose(q_top)[:3, 2], [0.0, 0.0, -1.0], atol=1e-2)
 
 
+def test_shake_stays_tool_down_when_the_capped_raise_still_clears_the_table():
+    # A 0.23 m bar held 2 cm from its end by a side grasp: the arm cannot raise the tool-down
+    # stroke the whole way to the 3 cm clearance, but its bottom still leaves the bar about 1 cm
+    # above the table, so no strike is predicted and the grasp keeps the load along its pads.
+    # Asked to switch below the full clearance instead, the shake holds the bar as it lay.
+    R_side = np.column_stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+    trial, T_grasp = _held_bar(R_side, np.array([-0.095, 0.0, 0.0]), length=0.23)
+    q_top, _, _, clearance, cleared = pr._shake_choice(trial, T_grasp)
+    assert not cleared and 0.0 < clearance < trial.params.shake_table_clearance
+    np.testing.assert_allclose(trial.robot.tcp_pose(q_top)[:3, 2], [0.0, 0.0, -1.0], atol=1e-2)
+    p = trial.params
+    eager = dataclasses.replace(
+        trial, params=dataclasses.replace(p, shake_switch_clearance=p.shake_table_clearance)
+    )
+    q_alt, _, _, clearance_alt, _ = pr._shake_choice(eager, T_grasp)
+    assert clearance_alt > clearance
+    np.testing.assert_allclose(trial.robot.tcp_pose(q_alt)[:3, :3], T_grasp[:3, :3], atol=1e-2)
+
+
 def test_shake_stays_tool_down_when_that_clears_the_table():
     # A top grasp at the bar's centre: tool down it lies flat, well clear of the table.
     R_top = np.diag([-1.0, 1.0, -1.0])

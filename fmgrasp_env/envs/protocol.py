@@ -21,11 +21,11 @@ The shake is vertical (world z), tool pointing down with the grasp's yaw, about
 is raised until the held object stays ``shake_table_clearance`` above the table at the bottom
 of the stroke, as far as the arm reaches (with the tool down the wrist's 120° limit caps the
 top at about 0.72 m), so that an object hanging far below the grasp does not strike the table
-at each bottom of the stroke. When even the highest top leaves it too low (a long object taken
-at one end by a side grasp hangs below the tool pointing down), the same vertical stroke is
-made with the tool as it was at the grasp, which holds the object as it lay (turned about the
-vertical by a quarter or half turn where the arm cannot reach the stroke otherwise), if that
-clears the table by more (``shake_as_grasped``). A test that fails after the object touched the
+at each bottom of the stroke. When even the highest top leaves it striking the table (lower
+than ``shake_switch_clearance``: a long object taken at one end by a side grasp hangs below the
+tool pointing down), the same vertical stroke is made with the tool as it was at the grasp,
+which holds the object as it lay (turned about the vertical by a quarter or half turn where the
+arm cannot reach the stroke otherwise), if that clears the table by more (``shake_as_grasped``). A test that fails after the object touched the
 table says so. Its peak TCP speed (A ω ≈ 1.6 m/s) is above what the real iiwa reaches, so the
 shake is the one motion that is not held to the data-sheet axis speeds. The "90-90"
 configuration is not defined in the paper; we use joint 4 at −90° with the rest at 0
@@ -97,9 +97,13 @@ class ProtocolParams:
             when the object hangs far below the grasp: struck against the table at each bottom,
             it would be knocked loose by a collision rather than fail by slip.
         shake_as_grasped: when the raise cannot give that clearance with the tool pointing
-            down, shake with the tool as it was at the grasp (the object as it lay, turned
-            about the vertical where the arm needs it) if that clears the table by more; False
-            always shakes tool down.
+            down and leaves less than ``shake_switch_clearance``, shake with the tool as it was
+            at the grasp (the object as it lay, turned about the vertical where the arm needs
+            it) if that clears the table by more; False always shakes tool down.
+        shake_switch_clearance: the tool-down stroke is kept while its capped raise leaves the
+            object at least this far above the table at the bottom, m: holding the object as it
+            lay changes the load on the grasp (a side grasp then carries the object's weight
+            across its pads instead of along them), which is worth it only against a strike.
         hold_time: pause after each test before it is judged, s.
         hover_clearance: the approach first goes to the pre-grasp raised to this height above
             the top of the object (when the pre-grasp is lower), then straight down to it, m.
@@ -120,6 +124,7 @@ class ProtocolParams:
     shake_centre: tuple[float, float, float] = (0.45, 0.0, 0.45)
     shake_table_clearance: float = 0.03
     shake_as_grasped: bool = True
+    shake_switch_clearance: float = 0.0
     carry_speed: float = 0.25
     hold_time: float = 0.3
     hover_clearance: float = 0.10
@@ -454,8 +459,9 @@ _AS_GRASPED_TURNS = (0.0, np.pi / 2, -np.pi / 2, np.pi)
 
 def _shake_choice(trial: _Trial, T_grasp: np.ndarray) -> _ShakePlan:
     """:func:`_shake_plan` with the tool pointing down with the grasp's yaw, or, when the arm
-    cannot raise that stroke far enough for ``shake_table_clearance`` (an object hanging far
-    below the tool, e.g. a long pipe taken by a side grasp at one end), with the tool as it was
+    cannot raise that stroke far enough for ``shake_table_clearance`` and the object would
+    still come lower than ``shake_switch_clearance`` (an object hanging far below the tool, e.g.
+    a long pipe taken by a side grasp at one end, striking the table), with the tool as it was
     at the grasp, which holds the object as it lay: the first of :data:`_AS_GRASPED_TURNS`
     about the vertical whose stroke the arm reaches, if its object clears the table by more.
 
@@ -466,6 +472,8 @@ def _shake_choice(trial: _Trial, T_grasp: np.ndarray) -> _ShakePlan:
     params = trial.params
     plan = _shake_plan(trial, _downward_with_yaw(T_grasp[:3, :3]))
     if not params.shake_as_grasped or plan.cleared:
+        return plan
+    if plan.clearance >= params.shake_switch_clearance:
         return plan
     for turn in _AS_GRASPED_TURNS:
         try:
