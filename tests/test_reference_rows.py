@@ -16,7 +16,10 @@ ablation removed three grasp stages and FM's table-top prior: only the cpd row m
 no longer widen, so its pads miss the pliers' contacts: no contact error, slip 3.1 → 0.2 mm,
 still the same failure); and re-recorded after the correspondence speed work of issue #16
 (fewer growth iterations, coarser symmetry probes): the fm row's diagnostics moved in the third
-digit (region residual 1.909 → 1.891 mm, slip 6.644 → 6.643 mm), no outcome changed. Running
+digit (region residual 1.909 → 1.891 mm, slip 6.644 → 6.643 mm), no outcome changed; and
+re-recorded when FM's table cues arrived (heights among the descriptors, candidates ranked by a
+turn about the vertical): the fm row's region residual 1.891 → 2.303 mm, contact error after
+the fit 5.1 → 5.6 mm, slip 6.643 → 6.873 mm, the same shake failure. Running
 the same trials must give the same rows, to the digit: a change that moves any of them changes
 behaviour and must say so, re-recording the file with the reason in its commit.
 """
