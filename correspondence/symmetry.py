@@ -97,6 +97,14 @@ def heights(mesh: Mesh) -> np.ndarray:
     return mesh.vertices[:, 2] - mesh.vertices[:, 2].min()
 
 
+def _matched_points(
+    source: Mesh, target: Mesh, target_to_source: np.ndarray, target_ids: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """The matched source positions ``(q, 3)`` and their target vertices' ``(q, 3)``."""
+    Q = target.vertices if target_ids is None else target.vertices[target_ids]
+    return source.vertices[target_to_source], Q
+
+
 def rigid_residual(
     source: Mesh,
     target: Mesh,
@@ -112,8 +120,7 @@ def rigid_residual(
         target_to_source: ``(q,)`` matches of the target vertices ``target_ids``.
         target_ids: ``(q,)`` target vertices (default all).
     """
-    P = source.vertices[target_to_source]
-    Q = target.vertices if target_ids is None else target.vertices[target_ids]
+    P, Q = _matched_points(source, target, target_to_source, target_ids)
     R, t = kabsch(P, Q)
     res = np.mean(np.sum((P @ R.T + t - Q) ** 2, axis=1))
     return float(np.sqrt(res) / np.sqrt(target.area))
@@ -127,16 +134,9 @@ def yaw_residual(
     target_ids: np.ndarray | None = None,
 ) -> float:
     """RMS residual of the best turn about world z and translation of the matched source
-    points onto the target, / √area (a Kabsch fit restricted to rotations about the vertical).
-
-    Args:
-        source: source mesh.
-        target: target mesh.
-        target_to_source: ``(q,)`` matches of the target vertices ``target_ids``.
-        target_ids: ``(q,)`` target vertices (default all).
-    """
-    P = source.vertices[target_to_source]
-    Q = target.vertices if target_ids is None else target.vertices[target_ids]
+    points onto the target, / √area: :func:`rigid_residual` (same arguments) with the fit
+    restricted to rotations about the vertical."""
+    P, Q = _matched_points(source, target, target_to_source, target_ids)
     p, q = P - P.mean(axis=0), Q - Q.mean(axis=0)
     # The angle maximising Σ q · R(θ) p over the xy components.
     a = float(np.sum(p[:, 0] * q[:, 0] + p[:, 1] * q[:, 1]))
@@ -164,8 +164,8 @@ def displacement(
         target_to_source: ``(q,)`` matches of the target vertices ``target_ids``.
         target_ids: ``(q,)`` target vertices (default all).
     """
-    Q = target.vertices if target_ids is None else target.vertices[target_ids]
-    d2 = np.sum((source.vertices[target_to_source] - Q) ** 2, axis=1)
+    P, Q = _matched_points(source, target, target_to_source, target_ids)
+    d2 = np.sum((P - Q) ** 2, axis=1)
     return float(np.sqrt(np.mean(d2)) / np.sqrt(target.area))
 
 
