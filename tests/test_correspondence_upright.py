@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 import correspondence as cr
+from correspondence.symmetry import choose_candidate, yaw_residual
 from fmgrasp_env import load_object
 
 
@@ -42,8 +44,6 @@ def test_upright_options_are_validated():
 
 
 def test_yaw_residual_ignores_heading_and_place_but_sees_a_turned_over_object():
-    from correspondence.symmetry import choose_candidate, yaw_residual
-
     src = load_object("pliers", 0).mesh
     tgt, order = _yawed_shuffled(src, yaw=2.1, seed=1)
     truth = order
@@ -53,8 +53,6 @@ def test_yaw_residual_ignores_heading_and_place_but_sees_a_turned_over_object():
     v = src.vertices - src.vertices.mean(axis=0)
     axis = np.linalg.svd(v, full_matrices=False)[2][0]
     R = 2.0 * np.outer(axis, axis) - np.eye(3)  # half turn about the long axis
-    from scipy.spatial import cKDTree
-
     over = cKDTree(v @ R.T).query(v[truth])[1]  # each target vertex -> its turned-over partner
     assert yaw_residual(src, tgt, over) > 10 * yaw_residual(src, tgt, truth) + 0.05
     best, _ = choose_candidate([over, truth], src, tgt, criterion="yaw")

@@ -100,10 +100,14 @@ def test_unreachable_grasp_is_reported_not_raised():
     assert not res.reached and res.failure.startswith("unreachable")
 
 
+#: A side grasp of a bar: the tool pointing along the bar (object x), closing across it.
+_R_SIDE = np.column_stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+
+
 def _held_bar(R_object_tool: np.ndarray, tcp_object: np.ndarray, length: float = 0.5):
-    """A bar (``length`` m, default 0.5) in the gripper: the arm 0.25 m above a grasp of the bar lying along world y
-    at x = 0.55 m, the bar placed so that the tool holds it at ``tcp_object`` with orientation
-    ``R_object_tool`` (no physics step)."""
+    """A bar (``length`` m, default 0.5) in the gripper: the arm 0.25 m above a grasp of the bar
+    lying along world y at x = 0.55 m, the bar placed so that the tool holds it at
+    ``tcp_object`` with orientation ``R_object_tool`` (no physics step)."""
     import mujoco
 
     from fmgrasp_env.sim.robot import Robot
@@ -134,8 +138,7 @@ def _held_bar(R_object_tool: np.ndarray, tcp_object: np.ndarray, length: float =
 def test_shake_holds_a_long_object_as_grasped_when_tool_down_would_strike_the_table():
     # Side grasp 2 cm in from one end, the tool pointing along the bar (object x): tool down,
     # the bar would hang 0.48 m below the TCP, past what the highest reachable stroke clears.
-    R_side = np.column_stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
-    trial, T_grasp = _held_bar(R_side, np.array([-0.23, 0.0, 0.0]))
+    trial, T_grasp = _held_bar(_R_SIDE, np.array([-0.23, 0.0, 0.0]))
     down = pr._shake_plan(trial, pr._downward_with_yaw(T_grasp[:3, :3]))
     assert not down.cleared and down.clearance < trial.params.shake_table_clearance
     q_top, cycle, _, clearance, _ = pr._shake_choice(trial, T_grasp)
@@ -156,8 +159,7 @@ def test_turning_the_object_as_it_lay_about_the_vertical_keeps_its_clearance():
     # The fallback turns the as-grasped tool about world z until the arm reaches the stroke:
     # every turn it reaches gives the object the same clearance (heights do not change; a turn
     # about any other axis would tilt the side-held bar and change them).
-    R_side = np.column_stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
-    trial, T_grasp = _held_bar(R_side, np.array([-0.23, 0.0, 0.0]))
+    trial, T_grasp = _held_bar(_R_SIDE, np.array([-0.23, 0.0, 0.0]))
     clearances = []
     for turn in pr._AS_GRASPED_TURNS:
         try:
@@ -174,8 +176,7 @@ def test_shake_stays_tool_down_when_the_raise_reaches_the_clearance():
     # down: the stroke is raised by about 1 cm, which the arm reaches, and its clearance lands on
     # the 3 cm target only to within rounding (0.029999999999999943 m here). That is a cleared
     # stroke: the shake stays tool down rather than switching to the as-grasped hold.
-    R_side = np.column_stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
-    trial, T_grasp = _held_bar(R_side, np.array([-0.0825, 0.0, 0.0]), length=0.205)
+    trial, T_grasp = _held_bar(_R_SIDE, np.array([-0.0825, 0.0, 0.0]), length=0.205)
     q_top, _, _, clearance, cleared = pr._shake_choice(trial, T_grasp)
     assert cleared and clearance == pytest.approx(trial.params.shake_table_clearance, abs=1e-3)
     np.testing.assert_allclose(trial.robot.tcp_pose(q_top)[:3, 2], [0.0, 0.0, -1.0], atol=1e-2)
@@ -186,8 +187,7 @@ def test_shake_stays_tool_down_when_the_capped_raise_still_clears_the_table():
     # stroke the whole way to the 3 cm clearance, but its bottom still leaves the bar about 1 cm
     # above the table, so no strike is predicted and the grasp keeps the load along its pads.
     # Asked to switch below the full clearance instead, the shake holds the bar as it lay.
-    R_side = np.column_stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
-    trial, T_grasp = _held_bar(R_side, np.array([-0.095, 0.0, 0.0]), length=0.23)
+    trial, T_grasp = _held_bar(_R_SIDE, np.array([-0.095, 0.0, 0.0]), length=0.23)
     q_top, _, _, clearance, cleared = pr._shake_choice(trial, T_grasp)
     assert not cleared and 0.0 < clearance < trial.params.shake_table_clearance
     np.testing.assert_allclose(trial.robot.tcp_pose(q_top)[:3, 2], [0.0, 0.0, -1.0], atol=1e-2)

@@ -25,12 +25,12 @@ at each bottom of the stroke. When even the highest top leaves it striking the t
 than ``shake_switch_clearance``: a long object taken at one end by a side grasp hangs below the
 tool pointing down), the same vertical stroke is made with the tool as it was at the grasp,
 which holds the object as it lay (turned about the vertical by a quarter or half turn where the
-arm cannot reach the stroke otherwise), if that clears the table by more (``shake_as_grasped``). A test that fails after the object touched the
-table says so. Its peak TCP speed (A ω ≈ 1.6 m/s) is above what the real iiwa reaches, so the
-shake is the one motion that is not held to the data-sheet axis speeds. The "90-90"
-configuration is not defined in the paper; we use joint 4 at −90° with the rest at 0
-(:data:`Q_9090`), so joint 7 turns the object about a horizontal axis and gravity sweeps across
-the grasp.
+arm cannot reach the stroke otherwise), if that clears the table by more (``shake_as_grasped``).
+A test that fails after the object touched the table says so. Its peak TCP speed (A ω ≈ 1.6
+m/s) is above what the real iiwa reaches, so the shake is the one motion that is not held to
+the data-sheet axis speeds. The "90-90" configuration is not defined in the paper; we use joint
+4 at −90° with the rest at 0 (:data:`Q_9090`), so joint 7 turns the object about a horizontal
+axis and gravity sweeps across the grasp.
 
 Part test: both finger contact points (force-weighted mean of MuJoCo's contacts between each pad
 and the object, at the settled grasp) are taken to the object frame; it passes when the mesh
@@ -471,9 +471,11 @@ def _shake_choice(trial: _Trial, T_grasp: np.ndarray) -> _ShakePlan:
     """
     params = trial.params
     plan = _shake_plan(trial, _downward_with_yaw(T_grasp[:3, :3]))
-    if not params.shake_as_grasped or plan.cleared:
-        return plan
-    if plan.clearance >= params.shake_switch_clearance:
+    if (
+        not params.shake_as_grasped
+        or plan.cleared
+        or plan.clearance >= params.shake_switch_clearance
+    ):
         return plan
     for turn in _AS_GRASPED_TURNS:
         try:
