@@ -12,8 +12,10 @@ Contact settings (:class:`SceneOptions`) and the measurements behind them are in
 
 from __future__ import annotations
 
+import functools
+import os
 from dataclasses import dataclass, field
-from typing import Any, Literal, Protocol, runtime_checkable
+from typing import Any, Literal, NamedTuple, Protocol, runtime_checkable
 
 import mujoco
 import numpy as np
@@ -261,17 +263,40 @@ def _add_workcell(spec: mujoco.MjSpec, options: SceneOptions) -> None:
     cam.alt.xyaxes = _look_at_xyaxes(eye, target)
 
 
-def _hull_inertia(paths: tuple[object, ...], mass: float) -> tuple[np.ndarray, np.ndarray]:
-    """Centre of mass (3,) and inertia (3, 3) about it of the hulls at uniform density."""
+class _Hull(NamedTuple):
+    """What the scene needs of one convex hull file, read once per file version."""
+
+    volume: float
+    com: np.ndarray
+    inertia: np.ndarray  # (3, 3) about ``com`` at unit density, per unit volume
+    lowest: float  # lowest z of the file's mesh
+
+
+@functools.lru_cache(maxsize=256)
+def _read_hull(path: str, mtime_ns: int, size: int) -> _Hull:
     import trimesh
 
-    vols, coms, inertias = [], [], []
-    for p in paths:
-        hull = trimesh.load(str(p), force="mesh", process=True).convex_hull  # type: ignore[attr-defined]
-        vols.append(hull.volume)
-        coms.append(hull.center_mass)
-        inertias.append(hull.moment_inertia / max(hull.volume, 1e-12))  # unit density, per volume
-    v = np.array(vols)
+    mesh = trimesh.load(path, force="mesh", process=True)
+    hull = mesh.convex_hull  # type: ignore[attr-defined]
+    com = np.array(hull.center_mass, dtype=np.float64)
+    inertia = np.array(hull.moment_inertia, dtype=np.float64) / max(float(hull.volume), 1e-12)
+    com.flags.writeable = inertia.flags.writeable = False  # shared by every caller
+    return _Hull(float(hull.volume), com, inertia, float(mesh.bounds[0][2]))  # type: ignore[attr-defined]
+
+
+def _hull(path: object) -> _Hull:
+    """The hull file at ``path``, from the cache while the file is unchanged (every reset
+    rebuilds the scene around the same few files; reading them cost 0.1 s per reset)."""
+    st = os.stat(str(path))
+    return _read_hull(str(path), st.st_mtime_ns, st.st_size)
+
+
+def _hull_inertia(paths: tuple[object, ...], mass: float) -> tuple[np.ndarray, np.ndarray]:
+    """Centre of mass (3,) and inertia (3, 3) about it of the hulls at uniform density."""
+    hulls = [_hull(p) for p in paths]
+    v = np.array([h.volume for h in hulls])
+    coms = [h.com for h in hulls]
+    inertias = [h.inertia for h in hulls]
     if v.sum() <= 0.0:
         raise SceneError(f"object hulls have no volume: {[str(p) for p in paths]}")
     rho = mass / v.sum()
@@ -289,9 +314,7 @@ def _lowest_point(obj: Prop | MeshObject) -> float:
         return 0.0
     if not obj.hull_paths:
         raise SceneError("dataset object has no convex hulls; rebuild the dataset")
-    import trimesh
-
-    return float(min(trimesh.load(str(p), force="mesh").bounds[0][2] for p in obj.hull_paths))  # type: ignore[attr-defined]
+    return min(_hull(p).lowest for p in obj.hull_paths)
 
 
 def _add_object(
