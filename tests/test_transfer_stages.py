@@ -101,10 +101,62 @@ def test_unreachable_everywhere_raises_and_names_the_grasps_tried(pipe_task):
     n = min(50, len(model.grasps))
     with pytest.raises(UnreachableGraspError, match=f"none of the first {n} transferred grasps"):
         transfer_grasp(model, V, F, s2t, lambda T: False)
-    with pytest.raises(UnreachableGraspError, match=r"passes the IK check$"):
+    with pytest.raises(UnreachableGraspError, match=r"turned about the table normal only\)$"):
         transfer_grasp(
             model, V, F, s2t, lambda T: False, params=TransferParams(disable=("replan",))
         )
+    with pytest.raises(UnreachableGraspError, match=r"passes the IK check$"):
+        transfer_grasp(
+            model, V, F, s2t, lambda T: False, params=TransferParams(disable=("upright_retry",))
+        )
+
+
+def test_upright_retry_turns_a_tilted_region_about_the_table_normal_only(pipe_task):
+    """A target region tilted 50 degrees, and an IK check that accepts only the source grasps'
+    own tilts (the world-z row of a pose is what a turn about z leaves alone): the free fit's
+    grasps all fail, the yaw-only retry's pass; without the stage the transfer gives up."""
+    from fmgrasp_env.errors import UnreachableGraspError
+    from fmgrasp_env.frames import rot_z
+
+    model, V, F, s2t = pipe_task
+    ids = model.region_vertex_ids
+    centre = V[ids].mean(axis=0)
+    c, s = np.cos(np.deg2rad(50.0)), np.sin(np.deg2rad(50.0))
+    R = rot_z(0.5) @ np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+    V_tilted = (V - centre) @ R.T + centre + (0.02, -0.03, 0.0)
+    rows = model.grasps.T_world_tool[:, 2, :3]
+
+    def reachable(T):
+        return bool(np.min(np.linalg.norm(rows - T[2, :3], axis=1)) < 0.02)
+
+    res = transfer_grasp(model, V_tilted, F, s2t, reachable, cache=LRUCache())
+    assert res.info["upright_retry"] == 1.0
+    Rz = res.T_region[:3, :3]
+    assert abs(Rz[2, 2] - 1.0) < 1e-9 and np.allclose(Rz[2, :2], 0.0, atol=1e-9)
+    # The free fit is exact here, so every match weighs fully: the plain yaw-only fit.
+    from fmgrasp_env.transfer.rigid import yaw_fit
+
+    P = model.vertices_world[ids]
+    assert np.allclose(res.T_region, yaw_fit(P, V_tilted[ids]), atol=1e-6)
+    with pytest.raises(UnreachableGraspError, match=r"passes the IK check$"):
+        transfer_grasp(
+            model, V_tilted, F, s2t, reachable, cache=LRUCache(),
+            params=TransferParams(disable=("upright_retry",)),
+        )  # fmt: skip
+
+
+def test_yaw_fit_recovers_a_turn_about_z_and_ignores_zero_weights():
+    from fmgrasp_env.frames import rot_z
+    from fmgrasp_env.transfer.rigid import yaw_fit
+
+    rng = np.random.default_rng(3)
+    P = rng.normal(size=(60, 3))
+    Q = P @ rot_z(2.5).T + (0.3, -0.1, 0.05)
+    T = yaw_fit(P, Q)
+    assert np.allclose(T[:3, :3], rot_z(2.5)) and np.allclose(T[:3, 3], (0.3, -0.1, 0.05))
+    Q[:10] += rng.normal(scale=1.0, size=(10, 3))  # outliers, weighted out
+    w = np.r_[np.zeros(10), np.ones(50)]
+    assert np.allclose(yaw_fit(P, Q, w)[:3, :3], rot_z(2.5))
 
 
 def test_source_cache_is_bounded_and_least_recently_used_goes_first():

@@ -7,7 +7,9 @@ Y and a point-to-point correspondence:
 2. a robust rigid fit T with R V_X + t ≈ V_Y (:func:`~fmgrasp_env.transfer.rigid.robust_rigid_transform`),
    passed through the fit stages (:mod:`fmgrasp_env.transfer.stages`), from several RANSAC
    seeds among which the ring around the region votes;
-3. the first ranked grasp whose transfer g_Y = T g_i passes the IK check;
+3. the first ranked grasp whose transfer g_Y = T g_i passes the IK check (if none does, the
+   same walk with the region's fit turned about the table normal only,
+   :class:`~fmgrasp_env.transfer.stages.UprightRetry`);
 4. local re-planning of g_Y (:func:`~fmgrasp_env.transfer.replan.replan`, the paper's eq. 2);
 5. the grasp with its diagnostics (:class:`TransferResult`, ``info``).
 
@@ -130,6 +132,14 @@ def _contacts_map(ctx: TransferContext, T: np.ndarray) -> np.ndarray:
     return s2t
 
 
+def _first_reachable(T: np.ndarray, grasps: np.ndarray, reachable: Reachable) -> int:
+    """Index of the first of ``grasps (n, 4, 4)`` whose transfer ``T g`` passes IK, or -1."""
+    for i, g in enumerate(grasps):
+        if reachable(T @ g):
+            return i
+    return -1
+
+
 def _walk(
     ctx: TransferContext, best: RegionFit, info: dict[str, Any], reachable: Reachable
 ) -> TransferResult:
@@ -137,19 +147,24 @@ def _walk(
     params, model, T = ctx.params, ctx.model, best.T
     grasps = model.grasps
     tv, tf = ctx.target_vertices, ctx.target_faces
-    s2t = _contacts_map(ctx, T)
     n = min(params.max_grasps, len(grasps))
-    tried, chosen = 0, -1
-    for i in range(n):
-        tried += 1
-        if reachable(T @ grasps.T_world_tool[i]):
-            chosen = i
-            break
+    chosen = _first_reachable(T, grasps.T_world_tool[:n], reachable)
+    tried = n if chosen < 0 else chosen + 1
+    info["upright_retry"] = 0.0
+    if chosen < 0 and params.enabled("upright_retry"):
+        T_up = params.upright_retry(best, ctx)
+        chosen = _first_reachable(T_up, grasps.T_world_tool[:n], reachable)
+        if chosen >= 0:
+            T = T_up
+            tried = n + chosen + 1
+            info["upright_retry"] = 1.0
     if chosen < 0:
+        retried = " (and turned about the table normal only)" if params.enabled("upright_retry") else ""
         raise UnreachableGraspError(
-            f"none of the first {tried} transferred grasps of {model.region_name or 'the region'} "
-            f"passes the IK check"
+            f"none of the first {n} transferred grasps of {model.region_name or 'the region'} "
+            f"passes the IK check{retried}"
         )
+    s2t = _contacts_map(ctx, T)
     g_Y = T @ grasps.T_world_tool[chosen]
     opening = float(grasps.opening[chosen])
     p_Y = matched_contacts(model, chosen, tv, s2t)

@@ -15,6 +15,7 @@ from fmgrasp_env.transfer.stages import (
     SlenderRoll,
     SurfaceRefine,
     SymmetryTurn,
+    UprightRetry,
 )
 
 __all__ = ["STAGES", "RobustFitParams", "TransferParams"]
@@ -26,6 +27,7 @@ STAGES = (
     "surface_refine",
     "refine_guard",
     "ring_vote",
+    "upright_retry",
     "contacts_from_fit",
     "replan",
 )
@@ -59,6 +61,7 @@ class TransferParams:
         fit: the robust fit.
         slender_roll, symmetry_turn, surface_refine, refine_guard: fit stages, in this order.
         ring_vote: fits from several seeds and the choice among them.
+        upright_retry: the yaw-only refit tried when no transferred grasp passes the IK check.
         replan: the local re-planning's weights and search; its seed is the transfer's.
         ring_width: the ring of source vertices around the region that symmetry_turn and
             ring_vote consult, m.
@@ -72,6 +75,7 @@ class TransferParams:
     surface_refine: SurfaceRefine = field(default_factory=SurfaceRefine)
     refine_guard: RefineGuard = field(default_factory=RefineGuard)
     ring_vote: RingVote = field(default_factory=RingVote)
+    upright_retry: UprightRetry = field(default_factory=UprightRetry)
     replan: ReplanParams = field(default_factory=ReplanParams)
     ring_width: float = 0.05
     max_grasps: int = 50

@@ -24,6 +24,7 @@ __all__ = [
     "robust_rigid_transform",
     "roll_from_prior",
     "tukey_weights",
+    "yaw_fit",
     "yaw_rotation",
 ]
 
@@ -185,6 +186,28 @@ def roll_from_prior(
 def refit_statistics(T: np.ndarray, P: np.ndarray, Q: np.ndarray, threshold: float) -> RigidFit:
     """The :class:`RigidFit` of ``T`` on the matches ``P → Q`` at ``threshold`` (inliers, RMS)."""
     return _fit_of(T, np.asarray(P, dtype=float), np.asarray(Q, dtype=float), threshold)
+
+
+def yaw_fit(P: np.ndarray, Q: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """Rigid ``T (4, 4)`` turning only about world z: Σ w_i ‖R_z P_i + t − Q_i‖² minimised.
+
+    The weighted Kabsch problem with the rotation confined to yaw (closed form: the angle of
+    the weighted cross-covariance of the xy parts); the translation takes z as well.
+
+    Args:
+        P: ``(k, 3)`` source points.
+        Q: ``(k, 3)`` their matches.
+        weights: ``(k,)`` non-negative weights (default uniform).
+    """
+    w = np.ones(len(P)) if weights is None else np.asarray(weights, dtype=np.float64)
+    w = w / w.sum()
+    cp, cq = w @ P, w @ Q
+    H = (w[:, None] * (P[:, :2] - cp[:2])).T @ (Q[:, :2] - cq[:2])
+    R = rot_z(float(np.arctan2(H[0, 1] - H[1, 0], H[0, 0] + H[1, 1])))
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = cq - R @ cp
+    return T
 
 
 def yaw_rotation(R: np.ndarray) -> np.ndarray:

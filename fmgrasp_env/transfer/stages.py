@@ -28,6 +28,8 @@ from fmgrasp_env.transfer.rigid import (
     long_axis,
     refit_statistics,
     roll_from_prior,
+    tukey_weights,
+    yaw_fit,
 )
 from fmgrasp_env.transfer.surface import refine_region_fit, region_symmetries
 
@@ -38,6 +40,7 @@ __all__ = [
     "SlenderRoll",
     "SurfaceRefine",
     "SymmetryTurn",
+    "UprightRetry",
     "context_choice",
 ]
 
@@ -278,6 +281,31 @@ class RingVote:
             return fits[0]
         k = context_choice([f.T for f in fits], ctx.ring_points, ctx.ring_matches, self.margin)
         return fits[k]
+
+
+@dataclass(frozen=True)
+class UprightRetry:
+    """When no ranked grasp's transfer passes the IK check, the region turns about the table
+    normal only.
+
+    Both shapes rest on the table, and a region's true motion is mostly a turn about its
+    normal plus a shift (what placing and deforming an object on a table does); the tilt is
+    the part of a free fit that scattered matches on a flat or slender region leave least
+    determined, and a tilt of tens of degrees swings every grasp's approach toward the table,
+    out of reach. The retry fits the region's matches with the rotation confined to yaw
+    (:func:`~fmgrasp_env.transfer.rigid.yaw_fit`), weighting each match by its Tukey weight
+    under the free fit, and walks the ranked grasps again. It runs only when the free fit left
+    nothing reachable, where the trial would otherwise fail. Diagnostic ``upright_retry``:
+    1 when the retry's fit was used.
+    """
+
+    name: ClassVar[str] = "upright_retry"
+
+    def __call__(self, fit: RegionFit, ctx: TransferContext) -> np.ndarray:
+        """The yaw-only ``T (4, 4)`` of the region's matches, weighted under ``fit``."""
+        P, Q = ctx.region_points, fit.matches
+        w = tukey_weights(np.linalg.norm(transform_points(fit.T, P) - Q, axis=1), fit.fit.threshold)
+        return yaw_fit(P, Q, w if w.sum() > 1e-9 else None)
 
 
 def _mean_shift(T: np.ndarray, T0: np.ndarray, P: np.ndarray) -> float:
