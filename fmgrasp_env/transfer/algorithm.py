@@ -159,7 +159,9 @@ def _walk(
             tried = n + chosen + 1
             info["upright_retry"] = 1.0
     if chosen < 0:
-        retried = " (and turned about the table normal only)" if params.enabled("upright_retry") else ""
+        retried = (
+            " (and turned about the table normal only)" if params.enabled("upright_retry") else ""
+        )
         raise UnreachableGraspError(
             f"none of the first {n} transferred grasps of {model.region_name or 'the region'} "
             f"passes the IK check{retried}"
