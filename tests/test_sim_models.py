@@ -202,3 +202,24 @@ def test_every_exported_name_resolves():
         mod = importlib.import_module(f"fmgrasp_env.{name}")
         missing = [n for n in mod.__all__ if not hasattr(mod, n)]
         assert not missing, (name, missing)
+
+
+def test_hull_files_are_read_again_when_they_change(tmp_path):
+    """The scene keeps what it read of a hull file while the file is unchanged; an edited file
+    (a custom object re-exported in place) is read again."""
+    import os
+
+    import trimesh
+
+    path = tmp_path / "hull.obj"
+    trimesh.creation.box(extents=(0.1, 0.1, 0.1)).export(path)
+    first = scn._hull(path)
+    assert first.volume == pytest.approx(1e-3) and first.lowest == pytest.approx(-0.05)
+    assert scn._hull(path) is first  # cached
+    trimesh.creation.box(extents=(0.2, 0.1, 0.1)).export(path)
+    st = os.stat(path)
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000))  # a coarse clock
+    again = scn._hull(path)
+    assert again.volume == pytest.approx(2e-3)
+    with pytest.raises(ValueError):
+        first.com[0] = 1.0  # shared by every caller: read-only
