@@ -67,7 +67,11 @@ def test_every_stage_can_be_left_out(pipe_task, pipe_full, stage):
     P = model.vertices_world[model.region_vertex_ids]
     err = np.linalg.norm(transform_points(res.T_region, P) - V[model.region_vertex_ids], axis=1)
     assert err.mean() < 0.005, (stage, err.mean())
-    owned = {"symmetry_turn": "region_symmetry", "surface_refine": "region_refine_shift"}
+    owned = {
+        "symmetry_turn": "region_symmetry",
+        "surface_refine": "region_refine_shift",
+        "upright_retry": "upright_retry",
+    }
     if stage in owned:
         assert owned[stage] in full.info and owned[stage] not in res.info
     if stage == "replan":
@@ -131,6 +135,8 @@ def test_upright_retry_turns_a_tilted_region_about_the_table_normal_only(pipe_ta
 
     res = transfer_grasp(model, V_tilted, F, s2t, reachable, cache=LRUCache())
     assert res.info["upright_retry"] == 1.0
+    n = min(50, len(model.grasps))  # both walks' IK checks
+    assert res.info["grasps_tried"] == n + res.grasp_index + 1
     Rz = res.T_region[:3, :3]
     assert abs(Rz[2, 2] - 1.0) < 1e-9 and np.allclose(Rz[2, :2], 0.0, atol=1e-9)
     # The free fit is exact here, so every match weighs fully: the plain yaw-only fit.
@@ -157,6 +163,8 @@ def test_yaw_fit_recovers_a_turn_about_z_and_ignores_zero_weights():
     Q[:10] += rng.normal(scale=1.0, size=(10, 3))  # outliers, weighted out
     w = np.r_[np.zeros(10), np.ones(50)]
     assert np.allclose(yaw_fit(P, Q, w)[:3, :3], rot_z(2.5))
+    with pytest.raises(InvalidParameterError, match="positive sum"):
+        yaw_fit(P, Q, np.zeros(60))
 
 
 def test_source_cache_is_bounded_and_least_recently_used_goes_first():

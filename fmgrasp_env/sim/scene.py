@@ -273,7 +273,7 @@ class _Hull(NamedTuple):
 
 
 @functools.lru_cache(maxsize=256)
-def _read_hull(path: str, mtime_ns: int, size: int) -> _Hull:
+def _read_hull(path: str, version: tuple[int, ...]) -> _Hull:
     import trimesh
 
     mesh = trimesh.load(path, force="mesh", process=True)
@@ -286,9 +286,12 @@ def _read_hull(path: str, mtime_ns: int, size: int) -> _Hull:
 
 def _hull(path: object) -> _Hull:
     """The hull file at ``path``, from the cache while the file is unchanged (every reset
-    rebuilds the scene around the same few files; reading them cost 0.1 s per reset)."""
-    st = os.stat(str(path))
-    return _read_hull(str(path), st.st_mtime_ns, st.st_size)
+    rebuilds the scene around the same few files; reading them cost 0.1 s per reset). A file
+    counts as changed when its inode, size, modification or status-change time does (an atomic
+    replace gives a new inode; ``ctime`` cannot be set back)."""
+    real = os.path.realpath(str(path))
+    st = os.stat(real)
+    return _read_hull(real, (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns))
 
 
 def _hull_inertia(paths: tuple[object, ...], mass: float) -> tuple[np.ndarray, np.ndarray]:

@@ -50,9 +50,12 @@ class TransferResult:
         target_contacts: ``(2, 3)`` p_Y: the matches of the source finger contacts.
         info: diagnostics, each named once by the step that measured it: ``region_residual``
             (RMS of the fit's inliers, m), ``inlier_fraction``, ``grasp_index``,
-            ``grasps_tried``, ``contact_error_before`` / ``_after`` (mean pad-contact error of
-            g_Y / g'_Y, m), and those of the fit stages (``region_symmetry``,
-            ``region_refine_shift``, ...).
+            ``grasps_tried`` (IK checks made: of both walks when the upright retry ran),
+            ``upright_retry`` (1 when the retry's fit was used, 0 when it was not needed;
+            absent when the stage is left out), ``contact_error_before`` / ``_after`` (mean
+            pad-contact error of g_Y / g'_Y, m), and those of the fit stages
+            (``region_symmetry``, ``region_refine_shift``, ...). The ``region_*`` values and
+            ``inlier_fraction`` describe the staged fit, also when the retry replaced it.
     """
 
     T_world_tool: np.ndarray
@@ -104,7 +107,8 @@ def transfer_grasp(
 
     Raises:
         EmptyRegionError: the model has no grasps or no region vertices.
-        UnreachableGraspError: none of the first ``max_grasps`` transferred grasps is reachable.
+        UnreachableGraspError: none of the first ``max_grasps`` transferred grasps is
+            reachable, under the staged fit nor (``upright_retry``) its yaw-only refit.
     """
     grasps = model.grasps
     if len(grasps) == 0 or len(model.region_vertex_ids) < 3:
@@ -150,7 +154,8 @@ def _walk(
     n = min(params.max_grasps, len(grasps))
     chosen = _first_reachable(T, grasps.T_world_tool[:n], reachable)
     tried = n if chosen < 0 else chosen + 1
-    info["upright_retry"] = 0.0
+    if params.enabled("upright_retry"):
+        info["upright_retry"] = 0.0
     if chosen < 0 and params.enabled("upright_retry"):
         T_up = params.upright_retry(best, ctx)
         chosen = _first_reachable(T_up, grasps.T_world_tool[:n], reachable)

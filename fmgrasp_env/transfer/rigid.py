@@ -11,7 +11,7 @@ from typing import NamedTuple
 import numpy as np
 
 from correspondence.symmetry import kabsch as _kabsch_rt
-from fmgrasp_env.errors import EmptyRegionError
+from fmgrasp_env.errors import EmptyRegionError, InvalidParameterError
 from fmgrasp_env.frames import rot_z, transform_points
 
 __all__ = [
@@ -194,12 +194,20 @@ def yaw_fit(P: np.ndarray, Q: np.ndarray, weights: np.ndarray | None = None) -> 
     The weighted Kabsch problem with the rotation confined to yaw (closed form: the angle of
     the weighted cross-covariance of the xy parts); the translation takes z as well.
 
+    Points that coincide in xy leave the yaw undetermined; it is then 0.
+
     Args:
         P: ``(k, 3)`` source points.
         Q: ``(k, 3)`` their matches.
-        weights: ``(k,)`` non-negative weights (default uniform).
+        weights: ``(k,)`` non-negative weights, not all zero (default uniform).
+
+    Raises:
+        InvalidParameterError: weights that sum to zero or less.
     """
+    P, Q = np.asarray(P, dtype=np.float64), np.asarray(Q, dtype=np.float64)
     w = np.ones(len(P)) if weights is None else np.asarray(weights, dtype=np.float64)
+    if not w.sum() > 0.0:
+        raise InvalidParameterError("yaw_fit needs weights with a positive sum")
     w = w / w.sum()
     cp, cq = w @ P, w @ Q
     H = (w[:, None] * (P[:, :2] - cp[:2])).T @ (Q[:, :2] - cq[:2])

@@ -292,9 +292,10 @@ class UprightRetry:
     normal plus a shift (what placing and deforming an object on a table does); the tilt is
     the part of a free fit that scattered matches on a flat or slender region leave least
     determined, and a tilt of tens of degrees swings every grasp's approach toward the table,
-    out of reach. The retry fits the region's matches with the rotation confined to yaw
-    (:func:`~fmgrasp_env.transfer.rigid.yaw_fit`), weighting each match by its Tukey weight
-    under the free fit, and walks the ranked grasps again. It runs only when the free fit left
+    out of reach. The retry fits the matches the staged fit was last fitted against
+    (:attr:`RegionFit.matches`) with the rotation confined to yaw
+    (:func:`~fmgrasp_env.transfer.rigid.yaw_fit`), weighting each by its Tukey weight under the
+    staged fit (uniformly if none is an inlier), and walks the ranked grasps again. It runs only when the free fit left
     nothing reachable, where the trial would otherwise fail. Diagnostic ``upright_retry``:
     1 when the retry's fit was used.
     """
