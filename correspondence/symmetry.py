@@ -53,6 +53,7 @@ __all__ = [
     "kabsch",
     "rigid_residual",
     "sign_flip_candidates",
+    "yaw_kabsch",
     "yaw_residual",
 ]
 
@@ -89,6 +90,23 @@ def kabsch(
     d = np.sign(np.linalg.det(Vt.T @ U.T))
     D = np.diag([1.0, 1.0, d if d != 0 else 1.0])
     R = Vt.T @ D @ U.T
+    return R, cq - R @ cp
+
+
+def yaw_kabsch(
+    P: np.ndarray, Q: np.ndarray, weights: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`kabsch` with the rotation confined to turns about world z: ``R (3, 3)`` and
+    ``t (3,)`` minimising ``Σ w ‖R p + t − q‖²`` (closed form: the angle of the weighted
+    cross-covariance of the xy parts; the translation takes z as well). Points that coincide
+    in xy leave the yaw undetermined; it is then 0."""
+    w = np.ones(len(P)) if weights is None else np.asarray(weights, dtype=np.float64)
+    w = w / w.sum()
+    cp, cq = w @ P, w @ Q
+    H = (w[:, None] * (P[:, :2] - cp[:2])).T @ (Q[:, :2] - cq[:2])
+    theta = float(np.arctan2(H[0, 1] - H[1, 0], H[0, 0] + H[1, 1]))
+    c, s = np.cos(theta), np.sin(theta)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     return R, cq - R @ cp
 
 
@@ -137,15 +155,8 @@ def yaw_residual(
     points onto the target, / √area: :func:`rigid_residual` (same arguments) with the fit
     restricted to rotations about the vertical."""
     P, Q = _matched_points(source, target, target_to_source, target_ids)
-    p, q = P - P.mean(axis=0), Q - Q.mean(axis=0)
-    # The angle maximising Σ q · R(θ) p over the xy components.
-    a = float(np.sum(p[:, 0] * q[:, 0] + p[:, 1] * q[:, 1]))
-    b = float(np.sum(p[:, 0] * q[:, 1] - p[:, 1] * q[:, 0]))
-    theta = np.arctan2(b, a)
-    c, s = np.cos(theta), np.sin(theta)
-    x = c * p[:, 0] - s * p[:, 1] - q[:, 0]
-    y = s * p[:, 0] + c * p[:, 1] - q[:, 1]
-    res = np.mean(x**2 + y**2 + (p[:, 2] - q[:, 2]) ** 2)
+    R, t = yaw_kabsch(P, Q)
+    res = np.mean(np.sum((P @ R.T + t - Q) ** 2, axis=1))
     return float(np.sqrt(res) / np.sqrt(target.area))
 
 

@@ -11,6 +11,7 @@ from typing import NamedTuple
 import numpy as np
 
 from correspondence.symmetry import kabsch as _kabsch_rt
+from correspondence.symmetry import yaw_kabsch as _yaw_kabsch_rt
 from fmgrasp_env.errors import EmptyRegionError, InvalidParameterError
 from fmgrasp_env.frames import rot_z, transform_points
 
@@ -18,6 +19,7 @@ __all__ = [
     "SLENDER_RATIO",
     "RigidFit",
     "default_threshold",
+    "fit_weights",
     "kabsch",
     "long_axis",
     "refit_statistics",
@@ -53,6 +55,11 @@ def kabsch(P: np.ndarray, Q: np.ndarray, weights: np.ndarray | None = None) -> n
 def tukey_weights(residuals: np.ndarray, threshold: float) -> np.ndarray:
     """Tukey's biweight ``(1 − (r / c)²)²`` of ``residuals (k,)``, zero beyond ``threshold`` c."""
     return (1 - np.clip(residuals / threshold, 0.0, 1.0) ** 2) ** 2
+
+
+def fit_weights(T: np.ndarray, P: np.ndarray, Q: np.ndarray, threshold: float) -> np.ndarray:
+    """Tukey weights ``(k,)`` of the matches ``P → Q`` under the fit ``T (4, 4)``."""
+    return tukey_weights(np.linalg.norm(transform_points(T, P) - Q, axis=1), threshold)
 
 
 class RigidFit(NamedTuple):
@@ -132,7 +139,7 @@ def robust_rigid_transform(
             best_T, best_count = T, count
     T = best_T
     for _ in range(refine_iters):
-        w = tukey_weights(np.linalg.norm(transform_points(T, P) - Q, axis=1), threshold)
+        w = fit_weights(T, P, Q, threshold)
         if w.sum() < 1e-9:
             break
         T = kabsch(P, Q, w)
@@ -167,7 +174,7 @@ def roll_from_prior(
     e = long_axis(P, slender)
     if e is None:
         return T
-    w = tukey_weights(np.linalg.norm(transform_points(T, P) - Q, axis=1), threshold)
+    w = fit_weights(T, P, Q, threshold)
     if w.sum() < 1e-9:
         w = np.ones(len(P))
     w = w / w.sum()
@@ -191,10 +198,8 @@ def refit_statistics(T: np.ndarray, P: np.ndarray, Q: np.ndarray, threshold: flo
 def yaw_fit(P: np.ndarray, Q: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
     """Rigid ``T (4, 4)`` turning only about world z: Σ w_i ‖R_z P_i + t − Q_i‖² minimised.
 
-    The weighted Kabsch problem with the rotation confined to yaw (closed form: the angle of
-    the weighted cross-covariance of the xy parts); the translation takes z as well.
-
-    Points that coincide in xy leave the yaw undetermined; it is then 0.
+    The 4×4 form of :func:`correspondence.symmetry.yaw_kabsch` (points that coincide in xy
+    leave the yaw undetermined; it is then 0).
 
     Args:
         P: ``(k, 3)`` source points.
@@ -208,13 +213,10 @@ def yaw_fit(P: np.ndarray, Q: np.ndarray, weights: np.ndarray | None = None) -> 
     w = np.ones(len(P)) if weights is None else np.asarray(weights, dtype=np.float64)
     if not w.sum() > 0.0:
         raise InvalidParameterError("yaw_fit needs weights with a positive sum")
-    w = w / w.sum()
-    cp, cq = w @ P, w @ Q
-    H = (w[:, None] * (P[:, :2] - cp[:2])).T @ (Q[:, :2] - cq[:2])
-    R = rot_z(float(np.arctan2(H[0, 1] - H[1, 0], H[0, 0] + H[1, 1])))
+    R, t = _yaw_kabsch_rt(P, Q, w)
     T = np.eye(4)
     T[:3, :3] = R
-    T[:3, 3] = cq - R @ cp
+    T[:3, 3] = t
     return T
 
 
