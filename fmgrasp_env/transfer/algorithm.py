@@ -154,9 +154,10 @@ def _walk(
     n = min(params.max_grasps, len(grasps))
     chosen = _first_reachable(T, grasps.T_world_tool[:n], reachable)
     tried = n if chosen < 0 else chosen + 1
-    if params.enabled("upright_retry"):
+    retry = params.enabled("upright_retry")
+    if retry:
         info["upright_retry"] = 0.0
-    if chosen < 0 and params.enabled("upright_retry"):
+    if chosen < 0 and retry:
         T_up = params.upright_retry(best, ctx)
         chosen = _first_reachable(T_up, grasps.T_world_tool[:n], reachable)
         if chosen >= 0:
@@ -164,9 +165,7 @@ def _walk(
             tried = n + chosen + 1
             info["upright_retry"] = 1.0
     if chosen < 0:
-        retried = (
-            " (and turned about the table normal only)" if params.enabled("upright_retry") else ""
-        )
+        retried = " (and turned about the table normal only)" if retry else ""
         raise UnreachableGraspError(
             f"none of the first {n} transferred grasps of {model.region_name or 'the region'} "
             f"passes the IK check{retried}"

@@ -25,10 +25,10 @@ from fmgrasp_env.transfer.context import TransferContext
 from fmgrasp_env.transfer.rigid import (
     SLENDER_RATIO,
     RigidFit,
+    fit_weights,
     long_axis,
     refit_statistics,
     roll_from_prior,
-    tukey_weights,
     yaw_fit,
 )
 from fmgrasp_env.transfer.surface import refine_region_fit, region_symmetries
@@ -305,7 +305,7 @@ class UprightRetry:
     def __call__(self, fit: RegionFit, ctx: TransferContext) -> np.ndarray:
         """The yaw-only ``T (4, 4)`` of the region's matches, weighted under ``fit``."""
         P, Q = ctx.region_points, fit.matches
-        w = tukey_weights(np.linalg.norm(transform_points(fit.T, P) - Q, axis=1), fit.fit.threshold)
+        w = fit_weights(fit.T, P, Q, fit.fit.threshold)
         return yaw_fit(P, Q, w if w.sum() > 1e-9 else None)
 
 

@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from correspondence.symmetry import kabsch as _kabsch_rt
 from fmgrasp_env.frames import transform_points
-from fmgrasp_env.transfer.rigid import tukey_weights
+from fmgrasp_env.transfer.rigid import fit_weights
 
 __all__ = ["refine_region_fit", "region_symmetries"]
 
@@ -127,7 +127,7 @@ def refine_region_fit(
     tree = cKDTree(target_vertices)
     rho = float(np.sqrt(((P - P.mean(axis=0)) ** 2).sum(axis=1).mean()))
     D = np.diag([1.0 / max(rho, 1e-6)] * 3 + [1.0] * 3)  # rotations as displacements, m
-    w = tukey_weights(np.linalg.norm(transform_points(T, P) - matches, axis=1), threshold)
+    w = fit_weights(T, P, matches, threshold)
     w = w / w.sum() if w.sum() > 1e-9 else np.full(len(P), 1.0 / len(P))
     n_degenerate = -1
     for _ in range(iterations):
