@@ -20,8 +20,18 @@ digit (region residual 1.909 → 1.891 mm, slip 6.644 → 6.643 mm), no outcome 
 re-recorded when FM's table cues arrived (heights among the descriptors, candidates ranked by a
 turn about the vertical): the fm row's region residual 1.891 → 2.303 mm, contact error after
 the fit 5.1 → 5.6 mm, slip 6.643 → 6.873 mm, the same shake failure. Running
-the same trials must give the same rows, to the digit: a change that moves any of them changes
-behaviour and must say so, re-recording the file with the reason in its commit.
+the same trials must give the same rows: a change that moves any of them changes behaviour and
+must say so, re-recording the file with the reason in its commit.
+
+"The same" is exact for every discrete column (outcomes, counts, failure, cause) and within
+``RTOL`` for the measured ones. Exact digits hold only on one kind of CPU: OpenBLAS picks its
+kernels at run time (Haswell kernels on an AVX2-only AMD EPYC, SkylakeX ones where AVX-512
+exists), the last bits of the planner's and the IK's linear algebra differ, and the grasp's
+contact dynamics carry them into the fourth digit. On an AVX2-only machine with the recorded
+MuJoCo 4.0.1 and NumPy 2.4.6, the cable C1 oracle's slip read 7.7370 mm against the recorded
+7.7379 mm (1.2e-4 relative) and its turn 0.03994 rad against 0.03993 (3.7e-4). Every behaviour
+change recorded above moved some measured column by about 1e-2 relative or more (the smallest:
+region residual 1.909 → 1.891 mm, 0.9 %).
 """
 
 from __future__ import annotations
@@ -34,6 +44,25 @@ import pytest
 from fmgrasp_env.evaluation.runner import TrialSpec, run_trials
 
 REFERENCE = Path(__file__).parent / "data" / "reference_rows.csv"
+
+#: Relative tolerance of the measured columns (see the module docstring).
+RTOL = 2e-3
+#: Absolute floor for measured values near zero (metres, radians, seconds).
+ATOL = 1e-6
+
+
+def _same(recorded: str, new: str | None) -> bool:
+    if new == recorded:
+        return True
+    if new is None:
+        return False
+    try:
+        a, b = float(recorded), float(new)
+    except ValueError:
+        return False
+    if a.is_integer() and b.is_integer():  # counts and outcome flags stay exact
+        return False
+    return abs(a - b) <= ATOL + RTOL * abs(a)
 
 
 def _reference() -> list[dict[str, str]]:
@@ -59,7 +88,7 @@ def test_reference_trials_reproduce_every_column(rows):
     assert {_key(r) for r in ref} == set(got)
     for r in ref:
         new = got[_key(r)]
-        changed = {c: (r[c], new.get(c)) for c in r if new.get(c) != r[c]}
+        changed = {c: (r[c], new.get(c)) for c in r if not _same(r[c], new.get(c))}
         assert not changed, (_key(r), changed)
 
 
