@@ -12,8 +12,10 @@ from correspondence.fmap import (
     FMapWeights,
     _coefficients,
     _face_gradients,
+    _QuadraticEnergy,
     build_problem,
     fmap_energy,
+    solve_fmap,
 )
 from correspondence.metrics import bijectivity, coverage, geodesic_error, region_iou
 from correspondence.pointwise import (
@@ -119,6 +121,64 @@ def test_wks_and_hks_invariant_to_rigid_motion_and_vertex_order(bumpy: cr.Mesh) 
     assert np.abs(h1 - h0[perm]).max() < 1e-6 * np.abs(h0).max()
     # And they discriminate: two far-apart vertices have different signatures.
     assert np.linalg.norm(w0[0] - w0[len(w0) // 2]) > 1e-3 * np.linalg.norm(w0[0])
+
+
+def _small_problem(bumpy: cr.Mesh, k_s: int = 8, k_t: int = 7):
+    target = bumpy.copy_with(bumpy.vertices * np.array([1.0, 1.1, 0.95]))
+    ss, st = cr.mesh_spectrum(bumpy, 12), cr.mesh_spectrum(target, 12)
+    ds = normalize_descriptors(cr.wks(ss.evals, ss.evecs, 10), ss.mass)
+    dt = normalize_descriptors(cr.wks(st.evals, st.evecs, 10), st.mass)
+    return build_problem(
+        evals_s=ss.evals,
+        evecs_s=ss.evecs,
+        mass_s=ss.mass,
+        evals_t=st.evals,
+        evecs_t=st.evecs,
+        mass_t=st.mass,
+        descr_s=ds,
+        descr_t=dt,
+        k_s=k_s,
+        k_t=k_t,
+        op_step=3,
+        geometry_s=(bumpy.vertices / np.sqrt(bumpy.area), bumpy.faces),
+        geometry_t=(target.vertices / np.sqrt(target.area), target.faces),
+    )
+
+
+def test_assembled_energy_equals_the_term_by_term_one(bumpy: cr.Mesh) -> None:
+    """The dense Hessian of the quadratic terms gives every term's energy and gradient, on a
+    rectangular map and with each term alone (a wrong Kronecker layout shows in one of them)."""
+    problem = _small_problem(bumpy)
+    rng = np.random.default_rng(1)
+    for weights in (
+        FMapWeights(),
+        FMapWeights(1, 0, 0, 0, 0),
+        FMapWeights(0, 1, 0, 0, 0),
+        FMapWeights(0, 0, 1, 0, 0),
+        FMapWeights(0, 0, 0, 1, 0),
+        FMapWeights(0, 0, 0, 0, 1),
+    ):
+        coef = _coefficients(problem, weights)
+        assembled = _QuadraticEnergy(problem, coef)
+        for _ in range(3):
+            C = rng.standard_normal((7, 8))
+            e0, g0 = fmap_energy(C, problem, coef)
+            e1, g1 = assembled(C.ravel())
+            assert abs(e1 - e0) <= 1e-12 * abs(e0)
+            assert np.abs(g1 - g0.ravel()).max() <= 1e-12 * np.abs(g0).max()
+
+
+def test_both_energy_forms_reach_the_same_minimum(bumpy: cr.Mesh, monkeypatch) -> None:
+    problem = _small_problem(bumpy, k_s=8, k_t=8)
+    coef = _coefficients(problem, FMapWeights())
+    dense = solve_fmap(problem, max_iter=500)
+    monkeypatch.setattr("correspondence.fmap.DENSE_MAX", 0)
+    termwise = solve_fmap(problem, max_iter=500)
+    e_dense = fmap_energy(dense, problem, coef)[0]
+    e_term = fmap_energy(termwise, problem, coef)[0]
+    assert abs(e_dense - e_term) <= 1e-6 * e_term
+    # The minimum is flat along some directions, so the two stop a little apart.
+    assert np.linalg.norm(dense - termwise) < 1e-2 * np.linalg.norm(termwise)
 
 
 def test_energy_gradient_matches_finite_differences(bumpy: cr.Mesh) -> None:
