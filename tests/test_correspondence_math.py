@@ -183,27 +183,7 @@ def test_both_energy_forms_reach_the_same_minimum(bumpy: cr.Mesh, monkeypatch) -
 
 def test_energy_gradient_matches_finite_differences(bumpy: cr.Mesh) -> None:
     rng = np.random.default_rng(0)
-    target = bumpy.copy_with(bumpy.vertices * np.array([1.0, 1.1, 0.95]))
-    ss, st = cr.mesh_spectrum(bumpy, 12), cr.mesh_spectrum(target, 12)
-    ds = normalize_descriptors(cr.wks(ss.evals, ss.evecs, 10), ss.mass)
-    dt = normalize_descriptors(cr.wks(st.evals, st.evecs, 10), st.mass)
-    unit_s = (bumpy.vertices / np.sqrt(bumpy.area), bumpy.faces)
-    unit_t = (target.vertices / np.sqrt(target.area), target.faces)
-    problem = build_problem(
-        evals_s=ss.evals,
-        evecs_s=ss.evecs,
-        mass_s=ss.mass,
-        evals_t=st.evals,
-        evecs_t=st.evecs,
-        mass_t=st.mass,
-        descr_s=ds,
-        descr_t=dt,
-        k_s=8,
-        k_t=7,
-        op_step=3,
-        geometry_s=unit_s,
-        geometry_t=unit_t,
-    )
+    problem = _small_problem(bumpy)
     coef = _coefficients(problem, FMapWeights())
     C = rng.standard_normal((7, 8)) * 0.3
     e0, g = fmap_energy(C, problem, coef)
