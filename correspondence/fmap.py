@@ -344,17 +344,17 @@ def _coefficients(problem: FMapProblem, weights: FMapWeights) -> np.ndarray:
 
 
 #: Largest ``k_t * k_s`` for which :func:`solve_fmap` assembles the quadratic part of the energy
-#: as one dense symmetric matrix (1600: 20 MB at ``k = 40``); larger maps evaluate the operators
-#: term by term (:func:`fmap_energy`).
+#: as one dense symmetric matrix (1600, up to ``k = 40``: 20 MB, about 80 MB while it is being
+#: assembled); larger maps (``k > 40``) evaluate the operators term by term (:func:`fmap_energy`).
 DENSE_MAX = 1600
 
 
 class _QuadraticEnergy:
-    """The energy as ``cᵀQc − 2⟨BAᵀ, C⟩ + ‖B‖²`` (all terms but area preservation) plus the
-    quartic ``‖CᵀC − I‖²``, with ``Q`` assembled once per problem.
+    """The energy as ``cᵀQc − 2 w_d ⟨BAᵀ, C⟩ + w_d ‖B‖²`` (every term but area preservation,
+    weighted) plus ``w_o ‖CᵀC − I‖²``, with ``Q`` assembled once per problem.
 
-    Every term but area preservation is quadratic in ``C``, so its Hessian ``Q (k_t k_s)²`` is
-    fixed; with ``c`` the row-major ``vec(C)``:
+    Every term but area preservation is quadratic in ``C``, so half their Hessian,
+    ``Q (k_t k_s)²``, is fixed; with ``c`` the row-major ``vec(C)`` and each term's weight:
 
     * ``‖CA − B‖²`` contributes ``I ⊗ AAᵀ``;
     * ``Σ mask C²`` its diagonal;

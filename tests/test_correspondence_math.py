@@ -168,6 +168,32 @@ def test_assembled_energy_equals_the_term_by_term_one(bumpy: cr.Mesh) -> None:
             assert np.abs(g1 - g0.ravel()).max() <= 1e-12 * np.abs(g0).max()
 
 
+def test_assembled_energy_on_random_operators() -> None:
+    """Non-symmetric operators of every kind, rectangular, and without orientation operators:
+    the shape's own operators are (anti)symmetric enough to hide a transposed Gram term."""
+    from correspondence.fmap import FMapProblem
+
+    rng = np.random.default_rng(2)
+    k_t, k_s, p, q = 4, 6, 9, 3
+    for r in (2, 0):
+        problem = FMapProblem(
+            rng.standard_normal((k_s, p)),
+            rng.standard_normal((k_t, p)),
+            rng.random((k_t, k_s)),
+            rng.standard_normal((q, k_s, k_s)),
+            rng.standard_normal((q, k_t, k_t)),
+            rng.standard_normal((r, k_s, k_s)),
+            rng.standard_normal((r, k_t, k_t)),
+        )
+        coef = np.array([0.7, 1.3, 0.4, 2.1, 0.9])
+        assembled = _QuadraticEnergy(problem, coef)
+        C = rng.standard_normal((k_t, k_s))
+        e0, g0 = fmap_energy(C, problem, coef)
+        e1, g1 = assembled(C.ravel())
+        assert abs(e1 - e0) <= 1e-12 * abs(e0)
+        assert np.abs(g1 - g0.ravel()).max() <= 1e-12 * np.abs(g0).max()
+
+
 def test_both_energy_forms_reach_the_same_minimum(bumpy: cr.Mesh, monkeypatch) -> None:
     problem = _small_problem(bumpy, k_s=8, k_t=8)
     coef = _coefficients(problem, FMapWeights())

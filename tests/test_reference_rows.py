@@ -23,15 +23,15 @@ the fit 5.1 → 5.6 mm, slip 6.643 → 6.873 mm, the same shake failure. Running
 the same trials must give the same rows: a change that moves any of them changes behaviour and
 must say so, re-recording the file with the reason in its commit.
 
-"The same" is exact for every discrete column (outcomes, counts, failure, cause) and within
-``RTOL`` for the measured ones. Exact digits hold only on one kind of CPU: OpenBLAS picks its
-kernels at run time (Haswell kernels on an AVX2-only AMD EPYC, SkylakeX ones where AVX-512
-exists), the last bits of the planner's and the IK's linear algebra differ, and the grasp's
-contact dynamics carry them into the fourth digit. On an AVX2-only machine with the recorded
-MuJoCo 4.0.1 and NumPy 2.4.6, the cable C1 oracle's slip read 7.7370 mm against the recorded
-7.7379 mm (1.2e-4 relative) and its turn 0.03994 rad against 0.03993 (3.7e-4). Every behaviour
-change recorded above moved some measured column by about 1e-2 relative or more (the smallest:
-region residual 1.909 → 1.891 mm, 0.9 %).
+"The same" is exact for every column but the measured lengths, angles and fractions (``MEASURED``),
+which agree within ``RTOL`` relative (with a floor of 0.1 µm, 2 µm for the slip). Exact digits hold
+only on one kind of CPU: OpenBLAS picks its kernels at run time (Haswell kernels on an AVX2-only
+AMD EPYC, SkylakeX ones where AVX-512 exists), the last bits of the planner's and the IK's linear
+algebra differ, and the grasp's contact dynamics carry them into the fourth digit. On an AVX2-only
+machine with the recorded MuJoCo 4.0.1 and NumPy 2.4.6, the cable C1 oracle's slip read 7.73698 mm
+against the recorded 7.73790 mm (1.2e-4 relative) and its turn 0.0399432 rad against 0.0399285
+(3.7e-4). Every behaviour change recorded above moved some measured column by about 1e-2 relative
+or more (the smallest: region residual 1.909 → 1.891 mm, 0.9 %).
 """
 
 from __future__ import annotations
@@ -45,24 +45,40 @@ from fmgrasp_env.evaluation.runner import TrialSpec, run_trials
 
 REFERENCE = Path(__file__).parent / "data" / "reference_rows.csv"
 
+#: The measured columns (metres, radians, fractions), compared within ``ATOL + RTOL · |value|``;
+#: every other column (identity, outcomes, counts, failure, cause, simulated time) is exact.
+MEASURED = frozenset(
+    {
+        "region_residual",
+        "inlier_fraction",
+        "region_refine_shift",
+        "region_match_error",
+        "contact_error_before",
+        "contact_error_after",
+        "slip_translation",
+        "slip_rotation",
+    }
+)
 #: Relative tolerance of the measured columns (see the module docstring).
 RTOL = 2e-3
-#: Absolute floor for measured values near zero (metres, radians, seconds).
-ATOL = 1e-6
+#: Absolute floor for measured values near zero: 0.1 µm for the plan's geometry, 2 µm (µrad) for
+#: the slip the physics measures (a 0.19 mm pliers slip read 0.1913 mm against 0.1907 on the
+#: AVX2-only machine), far below any grasp effect.
+ATOL = 1e-7
+SLIP_ATOL = 2e-6
 
 
-def _same(recorded: str, new: str | None) -> bool:
+def _same(column: str, recorded: str, new: str | None) -> bool:
     if new == recorded:
         return True
-    if new is None:
+    if new is None or column not in MEASURED:
         return False
     try:
         a, b = float(recorded), float(new)
     except ValueError:
         return False
-    if a.is_integer() and b.is_integer():  # counts and outcome flags stay exact
-        return False
-    return abs(a - b) <= ATOL + RTOL * abs(a)
+    floor = SLIP_ATOL if column.startswith("slip_") else ATOL
+    return abs(a - b) <= floor + RTOL * abs(a)
 
 
 def _reference() -> list[dict[str, str]]:
@@ -88,7 +104,7 @@ def test_reference_trials_reproduce_every_column(rows):
     assert {_key(r) for r in ref} == set(got)
     for r in ref:
         new = got[_key(r)]
-        changed = {c: (r[c], new.get(c)) for c in r if not _same(r[c], new.get(c))}
+        changed = {c: (r[c], new.get(c)) for c in r if not _same(c, r[c], new.get(c))}
         assert not changed, (_key(r), changed)
 
 
