@@ -25,13 +25,13 @@ must say so, re-recording the file with the reason in its commit.
 
 "The same" is exact for every column but the measured lengths, angles and fractions (``MEASURED``),
 which agree within ``RTOL`` relative (with a floor of 0.1 µm, 2 µm for the slip). Exact digits hold
-only on one kind of CPU: OpenBLAS picks its kernels at run time (Haswell kernels on an AVX2-only
-AMD EPYC, SkylakeX ones where AVX-512 exists), the last bits of the planner's and the IK's linear
-algebra differ, and the grasp's contact dynamics carry them into the fourth digit. On an AVX2-only
-machine with the recorded MuJoCo 4.0.1 and NumPy 2.4.6, the cable C1 oracle's slip read 7.73698 mm
-against the recorded 7.73790 mm (1.2e-4 relative) and its turn 0.0399432 rad against 0.0399285
-(3.7e-4). Every behaviour change recorded above moved some measured column by about 1e-2 relative
-or more (the smallest: region residual 1.909 → 1.891 mm, 0.9 %).
+only on one kind of CPU: OpenBLAS picks its kernels by CPU at run time (Haswell kernels on an
+AVX2-only AMD EPYC; other kernels where AVX-512 exists), so the last bits of the linear algebra
+differ, and the grasp's contact dynamics carry them into the fourth digit. On an AVX2-only machine
+with the recorded MuJoCo 4.0.1 and NumPy 2.4.6, the cable C1 oracle's slip read 7.73698 mm against
+the recorded 7.73790 mm (1.2e-4 relative) and its turn 0.0399432 rad against 0.0399285 (3.7e-4).
+Every behaviour change recorded above moved some measured column by about 1e-2 relative or more
+(the smallest: region residual 1.909 → 1.891 mm, 0.9 %).
 """
 
 from __future__ import annotations
