@@ -108,6 +108,14 @@ def test_reference_trials_reproduce_every_column(rows):
         assert not changed, (_key(r), changed)
 
 
+def test_measured_columns_are_record_columns():
+    """A renamed column must not silently become exact (or vanish from the comparison)."""
+    from fmgrasp_env.evaluation.records import COLUMNS
+
+    assert MEASURED <= set(COLUMNS)
+    assert MEASURED <= set(_reference()[0])
+
+
 def test_reference_slice_covers_passes_and_failures(rows):
     ref, _ = rows
     outcomes = {(r["policy"], r["failure"] == "") for r in ref}
