@@ -258,3 +258,32 @@ def test_shake_is_raised_until_a_hanging_object_clears_the_table(height):
     else:  # would need 0.85 m, past the wrist's reach with the tool down: as high as it goes
         assert top[2, 3] > T_top[2, 3] and robot.ik(top).converged
         assert not robot.ik(up(0.01)).converged and lowest < 0.0
+
+
+def _drift(sc, seconds=0.5):
+    """How far the scene's object moves from its start in ``seconds`` with the arm at home:
+    (rotation, deg; translation, m)."""
+    import mujoco
+
+    sc.reset()
+    T0 = sc.T_world_object()
+    mujoco.mj_step(sc.model, sc.data, nstep=round(seconds / sc.model.opt.timestep))
+    T1 = sc.T_world_object()
+    cos = 0.5 * (np.trace(T0[:3, :3].T @ T1[:3, :3]) - 1.0)
+    return np.rad2deg(np.arccos(np.clip(cos, -1.0, 1.0))), np.linalg.norm(T1[:3, 3] - T0[:3, 3])
+
+
+def test_a_placed_object_starts_where_it_lies_still():
+    """A pose sampled on the lowest hull point is not a rest pose (the teddy rocks by degrees);
+    the scene starts from the pose it comes to rest at, which the cameras then see."""
+    from fmgrasp_env.assets import dataset
+
+    teddy = dataset.load_object("teddy", 1)
+    placed = scn.build_scene(teddy, seed=0, options=scn.SceneOptions(settle_time=0.0))
+    rested = scn.build_scene(teddy, seed=0)
+    turned, _ = _drift(placed)
+    assert turned > 1.0
+    turned, moved = _drift(rested)
+    assert turned < 0.05 and moved < 1e-4
+    # Same placement, then the rest: the two start poses differ by the settling alone.
+    assert np.linalg.norm(rested.T_world_object0[:2, 3] - placed.T_world_object0[:2, 3]) < 0.01

@@ -49,7 +49,7 @@ SOURCE_MODES = ("reconstruct", "model")
 #: Seed of the one placement (position and yaw on the table) and depth noise of every scan.
 SCAN_SEED = 20_240_501
 #: Bumped whenever a change to capture or reconstruction makes stored scans stale.
-SCAN_FORMAT = 4
+SCAN_FORMAT = 5
 #: Scans kept in memory per process.
 MEMORY_SCANS = 16
 #: Environment variable naming the folder for stored scans; ``off`` keeps them in memory only.

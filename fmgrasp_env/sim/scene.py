@@ -178,6 +178,13 @@ class SceneOptions:
         camera: wrist camera intrinsics.
         grip_force: default commanded grip force, N.
         render_size: offscreen framebuffer (width, height), px; must hold every render.
+        settle_time: longest simulated time given to a placed object to come to rest on the
+            table before the scene starts, s; 0 starts it where it was placed. A pose sampled
+            on the lowest hull point is not a rest pose: a teddy rocks by 7–8° and lies still
+            3° and 1.6 mm (sunk into the soft contact) from it within 1 s, so a camera that
+            looked at the placed pose saw the object 5 mm from where the gripper later met it.
+        settle_speed: the object is at rest once its linear (m/s) and angular (rad/s) speeds
+            are both below this.
     """
 
     timestep: float = 0.002
@@ -186,6 +193,8 @@ class SceneOptions:
     camera: CameraIntrinsics = field(default_factory=CameraIntrinsics)
     grip_force: float = 50.0
     render_size: tuple[int, int] = (1280, 960)
+    settle_time: float = 2.0
+    settle_speed: float = 1e-3
 
 
 def random_object_pose(
@@ -580,4 +589,40 @@ def build_scene(
         model = spec.compile()
     except ValueError as exc:
         raise SceneError(f"MuJoCo could not compile the scene: {exc}") from exc
-    return Scene(model, obj, T_world_object, options)
+    scene = Scene(model, obj, T_world_object, options)
+    if obj is not None and options.settle_time > 0.0:
+        scene.T_world_object0 = _rest_pose(scene)
+        scene.reset()
+    return scene
+
+
+#: How often the settling object's speed is checked, s, and the least time it is given, s.
+_SETTLE_CHECK = 0.05
+_SETTLE_MIN = 0.1
+
+
+def _rest_pose(scene: Scene) -> np.ndarray:
+    """``(4, 4)`` pose the scene's object comes to rest at on the table from its placed pose,
+    with the arm held at home (``SceneOptions.settle_time``, ``settle_speed``).
+
+    Raises:
+        SceneError: if the simulation of the drop went unstable.
+    """
+    m, d, opt = scene.model, scene.data, scene.options
+    scene.reset()
+    dof = int(m.jnt_dofadr[m.joint("object_free").id])
+    nstep = max(1, round(_SETTLE_CHECK / m.opt.timestep))
+    t = 0.0
+    while t < opt.settle_time:
+        mujoco.mj_step(m, d, nstep=nstep)
+        t += nstep * m.opt.timestep
+        v = d.qvel[dof : dof + 6]
+        if (
+            t >= _SETTLE_MIN
+            and max(np.linalg.norm(v[:3]), np.linalg.norm(v[3:])) < opt.settle_speed
+        ):
+            break
+    T = scene.T_world_object()
+    if not np.all(np.isfinite(T)):
+        raise SceneError("the simulation went unstable while the placed object came to rest")
+    return T
