@@ -4,7 +4,10 @@ The robot and gripper come from ``models/iiwa14`` and ``models/pg70`` (MJCF file
 gripper is attached to the flange site with :meth:`mujoco.MjSpec.attach`. The table top is the
 plane ``z = TABLE_TOP_Z`` of the world (= robot base) frame, and the robot base stands on it.
 The object is either a dataset object (visual mesh, convex hulls for collision, mass, friction)
-or a primitive :class:`Prop`; it gets a free joint and rests on the table at ``T_world_object``.
+or a primitive :class:`Prop`; it gets a free joint and is placed on the table at
+``T_world_object``. :func:`build_scene` then lets it come to rest there (arm at home) and starts
+the scene, and every reset, from that rest pose, so the wrist cameras see the object where the
+gripper will meet it (``SceneOptions.settle_time``).
 
 Contact settings (:class:`SceneOptions`) and the measurements behind them are in
 ``benchmarks/results/simulation.md``.
