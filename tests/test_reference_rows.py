@@ -19,7 +19,11 @@ still the same failure); and re-recorded after the correspondence speed work of 
 digit (region residual 1.909 → 1.891 mm, slip 6.644 → 6.643 mm), no outcome changed; and
 re-recorded when FM's table cues arrived (heights among the descriptors, candidates ranked by a
 turn about the vertical): the fm row's region residual 1.891 → 2.303 mm, contact error after
-the fit 5.1 → 5.6 mm, slip 6.643 → 6.873 mm, the same shake failure. Running
+the fit 5.1 → 5.6 mm, slip 6.643 → 6.873 mm, the same shake failure; and re-recorded when
+scenes began at the object's rest pose instead of its sampled placement (the teddy rocks 3°
+from it; the pliers 0.5°): the teddy C2 fm and oracle rows now fail the rotation instead of the
+shake (turned 15° in both), the cpd pliers row's fit lost its inliers (region match error 67 →
+72 mm, the same lift failure), the other rows moved in the third or fourth digit. Running
 the same trials must give the same rows: a change that moves any of them changes behaviour and
 must say so, re-recording the file with the reason in its commit.
 
