@@ -212,7 +212,8 @@ def test_shake_stays_tool_down_when_that_clears_the_table():
 
 def test_object_top_is_the_box_height():
     sc = scn.build_scene(scn.box_prop(size=(0.05, 0.05, 0.10)), seed=0)
-    assert pr._object_top(sc) == pytest.approx(0.10, abs=1e-6)
+    # At rest the box has sunk into the soft table contact by a few hundredths of a millimetre.
+    assert pr._object_top(sc) == pytest.approx(0.10, abs=1e-4)
     assert pr._object_top(scn.build_scene(None)) == -np.inf
 
 
