@@ -154,7 +154,12 @@ def test_random_pose_is_seeded_and_on_the_table():
     assert not np.allclose(a, c)
     p = scn.Placement()
     assert p.x_range[0] <= a[0, 3] <= p.x_range[1] and p.y_range[0] <= a[1, 3] <= p.y_range[1]
-    assert a[2, 3] == scn.TABLE_TOP_Z
+    # Placed on the table, then come to rest: sunk into the soft contact by under 0.1 mm.
+    assert scn.TABLE_TOP_Z - 1e-4 < a[2, 3] <= scn.TABLE_TOP_Z
+    placed = scn.build_scene(
+        scn.box_prop(), seed=7, options=scn.SceneOptions(settle_time=0.0)
+    ).T_world_object0
+    assert placed[2, 3] == scn.TABLE_TOP_Z
 
 
 def _dataset_objects():
