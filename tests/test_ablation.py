@@ -28,16 +28,19 @@ def test_variants_cover_every_switch_and_stage_once():
 
 
 def test_fm_switches_become_match_options_in_order():
-    p = make_policy("fm-orientation-symmetry_probe-ring_vote", seed=0)
-    assert p.match_options == {"upright": 5.0, "orientation": "none", "symmetry": "off"}
+    p = make_policy("fm-orientation-table_heights-ring_vote", seed=0)
+    assert p.match_options == {"upright": 0.0, "orientation": "none", "symmetry": "off"}
     assert p.transfer.disable == ("ring_vote",)
     assert make_policy("fm-bijective").match_options["refine"] == "zoomout"
     assert make_policy("fm-orientation").match_options["orientation"] == "none"
-    # The policy's table cues, each a switch: heights among the descriptors, yaw ranking.
-    assert make_policy("fm").match_options == {"upright": 5.0, "symmetry": "yaw"}
-    assert make_policy("fm-table_heights").match_options == {"upright": 0.0, "symmetry": "yaw"}
+    # The policy's table cue is a switch; the symmetry candidates are not ranked.
+    assert make_policy("fm").match_options == {"upright": 5.0, "symmetry": "off"}
+    assert make_policy("fm-table_heights").match_options == {"upright": 0.0, "symmetry": "off"}
+    with pytest.raises(InvalidParameterError, match="symmetry_probe"):
+        make_policy("fm-symmetry_probe")
     # A caller's options win over the policy's defaults.
-    assert make_policy("fm", upright=2.0).match_options == {"upright": 2.0, "symmetry": "yaw"}
+    assert make_policy("fm", upright=2.0).match_options == {"upright": 2.0, "symmetry": "off"}
+    assert make_policy("fm", symmetry="yaw").match_options == {"upright": 5.0, "symmetry": "yaw"}
 
 
 def _row(policy, tests, error):

@@ -217,38 +217,37 @@ class _MatchPolicy(CorrespondencePolicy):
 
 class FunctionalMapPolicy(_MatchPolicy):
     """Functional-map correspondence (the paper's method, our pipeline): the library's defaults
-    (:class:`correspondence.FMOptions`) with the two cues of an object resting on the table.
+    (:class:`correspondence.FMOptions`) with the cue of an object resting on the table, and no
+    ranking of the sign-flip symmetry candidates (the energy minimiser is kept).
 
     * ``upright=5.0``: each vertex's height above the surface's lowest point joins the
       descriptors (soft bins). Intrinsic descriptors cannot tell the top of a flat object from
       its bottom, so a pliers could be matched turned over (its halves swapped) and a cord's
       cross-sections twisted; heights above the table can, and they do not depend on where or
-      at what heading the object lies.
-    * ``symmetry="yaw"``: the sign-flip symmetry candidates are ranked by how well one turn
-      about the vertical and a shift carry the source onto the target
-      (:func:`correspondence.symmetry.yaw_residual`), since source and target lie on the table
-      at unrelated places and headings; the library's ``"extrinsic"`` default assumes one frame.
-
-    Chosen on the dev split (48 targets, planning only, ideal sensor): region matches more than
-    20 mm off 20 -> 9, median error 8.8 -> 6.2 mm (``docs/decisions.md``). Each is a switch of
-    the ablation (``table_heights``, ``symmetry_probe``).
+      at what heading the object lies. Chosen on the dev split (48 targets, planning only, ideal
+      sensor): region matches more than 20 mm off 20 -> 9, median error 8.8 -> 6.2 mm; without
+      it (the ablation's ``table_heights``) the dev split's flips go 11 -> 25 of 48 and its part
+      test 45 -> 41 (2026-12-25).
+    * ``symmetry="off"``: the ranking of the symmetry candidates by one turn about the vertical
+      and a shift (``symmetry="yaw"``, :func:`correspondence.symmetry.yaw_residual`) was the
+      default until the ablation of 2026-12-25 left it out to 3 more checks on test and 18 on
+      validation (flips 15 -> 14 and 15 -> 13) and 1 more on dev; over four ablation runs it
+      cost 21 checks (``docs/decisions.md``). The library keeps the option.
     """
 
     name = "fm"
     method = "fm"
     default_options: ClassVar[Mapping[str, Any]] = MappingProxyType(
-        {"upright": 5.0, "symmetry": "yaw"}
+        {"upright": 5.0, "symmetry": "off"}
     )
     #: The symmetry cues and refinement of the map, each switchable for the ablation:
     #: ``orientation`` the orientation-preserving term of Ren et al., ``table_heights`` the
-    #: heights above the table among the descriptors, ``symmetry_probe`` the ranking of
-    #: sign-flip symmetry candidates (the energy minimiser is kept), ``bijective`` the map's
-    #: consistency with its inverse in the refinement (plain ZoomOut instead).
+    #: heights above the table among the descriptors, ``bijective`` the map's consistency with
+    #: its inverse in the refinement (plain ZoomOut instead).
     switches: ClassVar[Mapping[str, Mapping[str, Any]]] = MappingProxyType(
         {
             "orientation": MappingProxyType({"orientation": "none"}),
             "table_heights": MappingProxyType({"upright": 0.0}),
-            "symmetry_probe": MappingProxyType({"symmetry": "off"}),
             "bijective": MappingProxyType({"refine": "zoomout"}),
         }
     )
