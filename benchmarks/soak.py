@@ -80,7 +80,7 @@ class Soak:
         self.meshes = meshes
         self.trim = trim
         self.temp = temp
-        self.cable = gym.make("FMGrasp-Cable-v0", perception="true")
+        self.cable = gym.make("FMGrasp-Cable-v1", perception="true")
         self.cable.action_space.seed(0)
         self.custom: gym.Env | None = None
         self._custom_block = -1
@@ -94,7 +94,7 @@ class Soak:
             self.custom = None  # gone before the next one is made, as a user's loop would do
         source, target, gt = self.meshes
         env = gym.make(
-            "FMGrasp-v0",
+            "FMGrasp-v1",
             object=None,
             source_mesh=source,
             target_mesh=target,

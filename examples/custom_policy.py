@@ -55,7 +55,7 @@ def main() -> None:
     args = parser.parse_args()
 
     env = gym.make(
-        "FMGrasp-v0", object="pliers", config=1, perception="true" if args.fast else "reconstruct"
+        "FMGrasp-v1", object="pliers", config=1, perception="true" if args.fast else "reconstruct"
     )
     for policy in (CentroidPolicy(), FunctionalMapPolicy()):
         _, info = env.reset(seed=0)

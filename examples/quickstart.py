@@ -18,7 +18,7 @@ parser.add_argument("--config", type=int, default=2)
 args = parser.parse_args()
 
 env = gym.make(
-    "FMGrasp-v0",
+    "FMGrasp-v1",
     object="teddy",
     config=args.config,
     perception="true" if args.fast else "reconstruct",

@@ -20,7 +20,7 @@ parser.add_argument("--out", default="results/videos")
 args = parser.parse_args()
 
 env = RecordTrialVideo(
-    gym.make("FMGrasp-Pliers-v0", config=3, perception="true" if args.fast else "reconstruct"),
+    gym.make("FMGrasp-Pliers-v1", config=3, perception="true" if args.fast else "reconstruct"),
     video_folder=args.out,
 )
 _, info = env.reset(seed=1)

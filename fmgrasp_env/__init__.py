@@ -36,11 +36,11 @@ __version__ = "0.1.0"
 
 #: Registered environment ids (``gym.make(id)`` after ``import fmgrasp_env``).
 ENV_IDS = (
-    "FMGrasp-v0",
-    "FMGrasp-Cable-v0",
-    "FMGrasp-Teddy-v0",
-    "FMGrasp-Pipe-v0",
-    "FMGrasp-Pliers-v0",
+    "FMGrasp-v1",
+    "FMGrasp-Cable-v1",
+    "FMGrasp-Teddy-v1",
+    "FMGrasp-Pipe-v1",
+    "FMGrasp-Pliers-v1",
 )
 
 
@@ -52,7 +52,7 @@ def _register_envs() -> None:
         if env_id in registry:
             continue
         family = env_id.split("-")[1].lower()
-        kwargs = {} if family == "v0" else {"object": family}
+        kwargs = {} if family == "v1" else {"object": family}
         # One step is a whole trial: gym.make wraps a TimeLimit of 1 step (spec.max_episode_steps
         # tells agents the horizon), which also reports truncated=True beside terminated=True.
         register(id=env_id, entry_point=entry, kwargs=kwargs, max_episode_steps=1)

@@ -358,7 +358,7 @@ def _demo(args: argparse.Namespace) -> int:
     print(f"dataset ok: {n} configurations of {len(dataset.FAMILIES)} families")
     viz.render_contact_sheet(rows, out / "dataset.png")
     t0 = time.perf_counter()
-    env = gym.make("FMGrasp-v0", object="teddy", config=args.config)
+    env = gym.make("FMGrasp-v1", object="teddy", config=args.config)
     base: Any = env.unwrapped
     _, info = env.reset(seed=args.seed)
     task = info["task"]

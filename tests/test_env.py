@@ -11,7 +11,7 @@ import fmgrasp_env
 from fmgrasp_env.transfer.policies import Grasp, OraclePolicy, TransferPolicy
 
 
-def _make(env_id="FMGrasp-v0", **kw):
+def _make(env_id="FMGrasp-v1", **kw):
     kw.setdefault("perception", "true")
     return gym.make(env_id, **kw)
 
@@ -32,12 +32,12 @@ def test_check_env_passes_with_reconstruction(env_id):
 
 
 def test_default_make_and_documented_arguments():
-    env = gym.make("FMGrasp-v0")
+    env = gym.make("FMGrasp-v1")
     base = env.unwrapped
     assert (base.family, base.config, base.perception) == ("teddy", 1, "reconstruct")
     env.close()
     env = gym.make(
-        "FMGrasp-v0", object="teddy", config=2, render_mode="rgb_array", perception="true"
+        "FMGrasp-v1", object="teddy", config=2, render_mode="rgb_array", perception="true"
     )
     _, info = env.reset(seed=0)
     assert info["config"] == 2
@@ -162,7 +162,7 @@ def test_async_vector_env_runs_trials_in_parallel_processes():
     from fmgrasp_env.envs.reachability import ReachabilityCheck
 
     envs = gym.make_vec(
-        "FMGrasp-Pliers-v0", num_envs=2, vectorization_mode="async", config=1, perception="true"
+        "FMGrasp-Pliers-v1", num_envs=2, vectorization_mode="async", config=1, perception="true"
     )
     _, infos = envs.reset(seed=[0, 1])
     check = ReachabilityCheck()
@@ -177,3 +177,10 @@ def test_async_vector_env_runs_trials_in_parallel_processes():
     g = OraclePolicy().plan(info["task"], single.unwrapped.reachable)
     _, reward, _, _, _ = single.step(g.to_action())
     assert reward == rewards[1]
+
+
+@pytest.mark.parametrize("old", ["FMGrasp-v0", "FMGrasp-Cable-v0"])
+def test_retired_v0_ids_name_the_current_version(old):
+    """v0 started every scene where the object was placed, before it came to rest."""
+    with pytest.warns(DeprecationWarning), pytest.raises(gym.error.DeprecatedEnv, match="-v1"):
+        gym.make(old)

@@ -69,9 +69,9 @@ def test_scratch_dir_is_made_on_use_and_removed_on_close(private_tmp):
 
 def test_thirty_resets_leave_no_files_and_no_descriptors(private_tmp, tmp_path):
     source, target, gt = _egg_files(tmp_path)
-    cable = gym.make("FMGrasp-Cable-v0", perception="true")
+    cable = gym.make("FMGrasp-Cable-v1", perception="true")
     custom = gym.make(
-        "FMGrasp-v0",
+        "FMGrasp-v1",
         object=None,
         source_mesh=source,
         target_mesh=target,
@@ -103,7 +103,7 @@ def test_thirty_resets_leave_no_files_and_no_descriptors(private_tmp, tmp_path):
 
 
 def test_an_unclosed_environment_removes_its_files_when_collected(private_tmp):
-    env = gym.make("FMGrasp-Cable-v0", perception="true")
+    env = gym.make("FMGrasp-Cable-v1", perception="true")
     env.reset(seed=0, options={"magnitude": 0.3})
     assert any(private_tmp.iterdir())
     del env
@@ -114,7 +114,7 @@ def test_an_unclosed_environment_removes_its_files_when_collected(private_tmp):
 def test_files_are_removed_at_interpreter_exit_without_close(tmp_path):
     code = (
         "import gymnasium as gym, fmgrasp_env\n"
-        "env = gym.make('FMGrasp-Cable-v0', perception='true')\n"
+        "env = gym.make('FMGrasp-Cable-v1', perception='true')\n"
         "env.reset(seed=0, options={'magnitude': 0.3})\n"
         "import os; print(len(os.listdir(os.environ['TMPDIR'])))\n"
     )

@@ -18,7 +18,7 @@ from fmgrasp_env.sim.scene import build_scene
 from fmgrasp_env.transfer.policies import OraclePolicy
 
 
-def _make(env_id="FMGrasp-Pliers-v0", **kw):
+def _make(env_id="FMGrasp-Pliers-v1", **kw):
     kw.setdefault("perception", "true")
     return gym.make(env_id, **kw)
 
@@ -45,7 +45,7 @@ def pliers_files(tmp_path_factory):
 def test_absurd_object_sizes_are_refused_when_loaded(pliers_files, diagonal):
     c0, _, scaled, _, _ = pliers_files
     with pytest.raises(InvalidParameterError) as err:
-        _make("FMGrasp-v0", object=None, source_mesh=c0, target_mesh=scaled(diagonal))
+        _make("FMGrasp-v1", object=None, source_mesh=c0, target_mesh=scaled(diagonal))
     msg = str(err.value)
     assert "\n" not in msg and f"{diagonal:.3g} m" in msg
     assert f"{SIZE_RANGE[0]:g}-{SIZE_RANGE[1]:g} m" in msg
@@ -73,7 +73,7 @@ def test_bad_ground_truth_files_are_refused(pliers_files, tmp_path, columns, mat
     else:
         gt.write_text("0.5\n" + "\n".join(map(str, ids[1:])) + "\n")
     with pytest.raises(MapFileError, match=match) as err:
-        _make("FMGrasp-v0", object=None, source_mesh=c0, target_mesh=c1, target_to_source=gt)
+        _make("FMGrasp-v1", object=None, source_mesh=c0, target_mesh=c1, target_to_source=gt)
     assert "\n" not in str(err.value)
 
 
@@ -84,13 +84,13 @@ def test_bad_ground_truth_files_are_refused(pliers_files, tmp_path, columns, mat
 def test_custom_mass_and_friction_are_checked(pliers_files, kwargs, match):
     c0, c1, _, _, _ = pliers_files
     with pytest.raises(InvalidParameterError, match=match):
-        _make("FMGrasp-v0", object=None, source_mesh=c0, target_mesh=c1, **kwargs)
+        _make("FMGrasp-v1", object=None, source_mesh=c0, target_mesh=c1, **kwargs)
 
 
 @pytest.mark.parametrize("diagonal", [0.015, 1.5])
 def test_tiny_and_large_accepted_objects_run_a_step(pliers_files, diagonal):
     c0, _, scaled, _, _ = pliers_files
-    env = _make("FMGrasp-v0", object=None, source_mesh=c0, target_mesh=scaled(diagonal))
+    env = _make("FMGrasp-v1", object=None, source_mesh=c0, target_mesh=scaled(diagonal))
     _, info = env.reset(seed=0)
     top = info["T_world_object"][:3, 3] + [
         0.0,

@@ -291,7 +291,7 @@ def test_run_json_records_the_code_machine_environment_and_seeds(tmp_path):
     assert run["seeds"] == [5, 6] and run["split"] is None
     assert (run["trials"], run["trials_run"], run["status"]) == (2, 0, "complete")
     [spec] = run["env_specs"]
-    assert spec["id"] == "FMGrasp-v0"
+    assert spec["id"] == "FMGrasp-v1"
     assert spec["kwargs"] == {
         "object": "pliers", "perception": "true", "depth_noise": False,
         "source": "reconstruct", "sensor": "ideal",

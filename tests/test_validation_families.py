@@ -304,6 +304,6 @@ def test_environment_accepts_a_validation_family():
 
     import fmgrasp_env  # noqa: F401
 
-    env = gym.make("FMGrasp-v0", object="tongs", config=3, perception="true")
+    env = gym.make("FMGrasp-v1", object="tongs", config=3, perception="true")
     assert (env.unwrapped.family, env.unwrapped.config) == ("tongs", 3)
     env.close()

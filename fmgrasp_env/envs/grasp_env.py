@@ -76,7 +76,7 @@ __all__ = [
     "FMGraspEnv",
 ]
 
-#: Target of ``gym.make("FMGrasp-v0")``: family and configuration (1..4; 0 is the source C0).
+#: Target of ``gym.make("FMGrasp-v1")``: family and configuration (1..4; 0 is the source C0).
 DEFAULT_OBJECT = "teddy"
 DEFAULT_CONFIG = 1
 #: Where the rest configuration C0 stood when its grasps were planned (world frame), m.

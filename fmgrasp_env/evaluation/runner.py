@@ -57,7 +57,7 @@ __all__ = [
 ]
 
 #: The environment every trial runs in.
-ENV_ID = "FMGrasp-v0"
+ENV_ID = "FMGrasp-v1"
 
 
 @dataclass(frozen=True)
