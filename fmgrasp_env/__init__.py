@@ -51,8 +51,9 @@ def _register_envs() -> None:
     for env_id in ENV_IDS:
         if env_id in registry:
             continue
-        family = env_id.split("-")[1].lower()
-        kwargs = {} if family == "v1" else {"object": family}
+        # "FMGrasp-vN" is the default object; "FMGrasp-<Family>-vN" fixes the family.
+        parts = env_id.split("-")
+        kwargs = {} if len(parts) == 2 else {"object": parts[1].lower()}
         # One step is a whole trial: gym.make wraps a TimeLimit of 1 step (spec.max_episode_steps
         # tells agents the horizon), which also reports truncated=True beside terminated=True.
         register(id=env_id, entry_point=entry, kwargs=kwargs, max_episode_steps=1)
