@@ -208,6 +208,21 @@ def test_simulated_capture_is_deterministic_without_noise(box_reconstruction):
     assert np.array_equal(again.cloud, result.cloud)
 
 
+def test_a_capture_leaves_the_robots_ik_memory_as_it_found_it(box_reconstruction):
+    # A trial whose capture comes from a cache must plan as one that captured: the grasp IK
+    # after the capture may not start from the last viewpoint's solution.
+    from fmgrasp_env.perception.views import capture_views
+    from fmgrasp_env.sim.robot import Robot
+    from fmgrasp_env.sim.scene import HOME_Q
+
+    scene, _, _ = box_reconstruction
+    robot = Robot(scene)
+    views = capture_views(scene, target_world=np.array([0.55, 0.05, 0.05]), robot=robot)
+    assert len(views) == 15
+    assert np.array_equal(robot._last_q, HOME_Q)
+    assert robot._solved == {}
+
+
 def test_view_targets_follow_a_long_object():
     from fmgrasp_env.perception.views import view_targets
 

@@ -89,6 +89,19 @@ def test_ik_reports_unreachable_and_table_collision(setup):
         r.ik_or_raise(_down(1.6, 0.0, 0.3))
 
 
+def test_queries_inside_isolated_leave_the_ik_memory_as_they_found_it(setup):
+    sc, _ = setup
+    r = rb.Robot(sc)
+    assert r.ik(_down(0.6, 0.1, 0.2)).converged
+    last_q, solved = r._last_q.copy(), set(r._solved)
+    with r.isolated():
+        for T in _targets(5, seed=1):
+            assert r.ik(T).converged
+        assert not np.array_equal(r._last_q, last_q)  # the block did move the warm start
+    assert np.array_equal(r._last_q, last_q)
+    assert set(r._solved) == solved
+
+
 def test_ik_is_cheap(setup):
     _, r = setup
     targets = _targets(40, seed=1)

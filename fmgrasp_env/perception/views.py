@@ -174,23 +174,26 @@ def capture_views(
     renderer = mujoco.Renderer(m, height=height, width=width)
     q_home = scene.q
     views: list[DepthView] = []
-    try:
-        for T_world_cam in candidates:
-            q = _reach(robot, T_world_cam, T_cam_tool, q_home)
-            if q is None:
-                continue
-            d.qpos[scene.arm_qpos] = q
+    # The viewpoints' IK leaves the solver's memory untouched (Robot.isolated): the grasp IK
+    # after a capture answers as after a cached capture.
+    with robot.isolated():
+        try:
+            for T_world_cam in candidates:
+                q = _reach(robot, T_world_cam, T_cam_tool, q_home)
+                if q is None:
+                    continue
+                d.qpos[scene.arm_qpos] = q
+                mujoco.mj_forward(m, d)
+                rgb, depth = _render(renderer, d, cam, rgb=params.rgb)
+                if rng is not None:
+                    depth = noisy_depth(depth, params.noise, rng, K, max_depth=params.max_depth)
+                views.append(DepthView(depth, rgb, _camera_pose(d, cam), K, q))
+                if len(views) == params.n_views:
+                    break
+        finally:
+            renderer.close()
+            d.qpos[scene.arm_qpos] = q_home
             mujoco.mj_forward(m, d)
-            rgb, depth = _render(renderer, d, cam, rgb=params.rgb)
-            if rng is not None:
-                depth = noisy_depth(depth, params.noise, rng, K, max_depth=params.max_depth)
-            views.append(DepthView(depth, rgb, _camera_pose(d, cam), K, q))
-            if len(views) == params.n_views:
-                break
-    finally:
-        renderer.close()
-        d.qpos[scene.arm_qpos] = q_home
-        mujoco.mj_forward(m, d)
     if len(views) < params.n_views:
         raise PerceptionError(
             f"only {len(views)} of {params.n_views} viewpoints are reachable at distance "

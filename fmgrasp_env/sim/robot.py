@@ -10,7 +10,8 @@ no object), compiled once per process and shared by all :class:`Robot` instances
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -255,6 +256,22 @@ class Robot:
                     self._solved.pop(next(iter(self._solved)))
                 self._solved[key] = best.q.copy()
         return best._replace(iterations=total)
+
+    @contextmanager
+    def isolated(self) -> Iterator[Robot]:
+        """IK queries inside leave the solver's memory as they found it.
+
+        Every converged :meth:`ik` moves the warm start (the previous solution) and may add a
+        solved target, so later answers depend on what was asked before. Work that asks IK
+        questions of its own (the wrist capture's viewpoints) runs inside this block, so the
+        grasp queries after it get the same answers whether that work ran or was skipped
+        (a capture served from a cache).
+        """
+        last_q, solved = self._last_q.copy(), dict(self._solved)
+        try:
+            yield self
+        finally:
+            self._last_q, self._solved = last_q, solved
 
     def _aimed_seed(self, T_world_tool: np.ndarray) -> np.ndarray:
         q = np.array(HOME_Q)
