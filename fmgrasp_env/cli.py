@@ -256,7 +256,7 @@ def _sweep(args: argparse.Namespace) -> int:
 
 
 def _policy_names(args: argparse.Namespace) -> list[str]:
-    """The policies to run, each with ``--disable-stage`` appended (``fm`` → ``fm-ring_vote``)."""
+    """The policies to run, each with ``--disable-stage`` appended (``fm`` → ``fm-replan``)."""
     from fmgrasp_env.transfer.policies import check_policy_name
 
     suffix = "".join(f"-{s}" for s in args.disable_stage or ())
@@ -445,7 +445,7 @@ def _common_run_args(
         nargs="+",
         metavar="STAGE",
         help="leave these transfer stages out of every policy (policy names get -STAGE; "
-        "a policy may also be named so directly, e.g. fm-ring_vote)",
+        "a policy may also be named so directly, e.g. fm-replan)",
     )
 
 

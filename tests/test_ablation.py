@@ -20,7 +20,7 @@ def test_variants_cover_every_switch_and_stage_once():
     assert names[0] == "fm"
     stages = [n.split("-", 1)[1] for n in names[1:]]
     assert stages == [*FunctionalMapPolicy.switches, *STAGES]
-    assert ablation_variants("cpd", ["ring_vote"]) == ["cpd", "cpd-ring_vote"]
+    assert ablation_variants("cpd", ["surface_refine"]) == ["cpd", "cpd-surface_refine"]
     with pytest.raises(InvalidParameterError, match="unknown transfer stage 'orientation'"):
         ablation_variants("cpd", ["orientation"])  # an FM switch: CPD has no orientation term
     # Leaving stages out of the base leaves them out of every variant too.
@@ -28,9 +28,9 @@ def test_variants_cover_every_switch_and_stage_once():
 
 
 def test_fm_switches_become_match_options_in_order():
-    p = make_policy("fm-orientation-table_heights-ring_vote", seed=0)
+    p = make_policy("fm-orientation-table_heights-surface_refine", seed=0)
     assert p.match_options == {"upright": 0.0, "orientation": "none", "symmetry": "off"}
-    assert p.transfer.disable == ("ring_vote",)
+    assert p.transfer.disable == ("surface_refine",)
     assert make_policy("fm-bijective").match_options["refine"] == "zoomout"
     assert make_policy("fm-orientation").match_options["orientation"] == "none"
     # The policy's table cue is a switch; the symmetry candidates are not ranked.

@@ -123,15 +123,17 @@ def test_the_global_policies_are_provided_names() -> None:
     assert POLICIES["cpd_global"] is CPDGlobalPolicy and POLICIES["icp_global"] is ICPGlobalPolicy
     for name, cls in (("cpd_global", CPDGlobalPolicy), ("icp_global", ICPGlobalPolicy)):
         check_policy_name(name)
-        check_policy_name(f"{name}-ring_vote")
+        check_policy_name(f"{name}-surface_refine")
         policy = make_policy(name, seed=2)
         assert isinstance(policy, cls)
         assert type(policy) is cls and policy.name == name and policy.seed == 2
         assert policy.match_options == {"init": "global"}
-        variant = make_policy(f"{name}-ring_vote", seed=0)
+        variant = make_policy(f"{name}-surface_refine", seed=0)
         assert isinstance(variant, cls)
-        assert variant.name == f"{name}-ring_vote" and not variant.transfer.enabled("ring_vote")
-        assert split_policy_name(f"{name}-ring_vote") == (name, ("ring_vote",))
+        assert variant.name == f"{name}-surface_refine" and not variant.transfer.enabled(
+            "surface_refine"
+        )
+        assert split_policy_name(f"{name}-surface_refine") == (name, ("surface_refine",))
     # The caller's options still win over the defaults.
     tuned = make_policy("cpd_global", init_voxel=0.02)
     assert isinstance(tuned, CPDGlobalPolicy)
@@ -153,13 +155,13 @@ def _row(policy: str, passed: tuple[int, ...]) -> dict[str, str]:
 def test_a_global_variant_is_attributed_against_its_oracle() -> None:
     rows = [
         _row("oracle", (1, 1, 1, 1)),
-        _row("oracle-ring_vote", (0, 0, 0, 0)),
+        _row("oracle-surface_refine", (0, 0, 0, 0)),
         _row("cpd_global", (0, 0, 0, 0)),
-        _row("icp_global-ring_vote", (0, 0, 0, 0)),
+        _row("icp_global-surface_refine", (0, 0, 0, 0)),
         _row("icp_global", (1, 1, 1, 1)),
     ]
     attribute_failures(rows)
     causes = {r["policy"]: r["cause"] for r in rows}
     assert causes["cpd_global"] == "correspondence"  # the full oracle passed
-    assert causes["icp_global-ring_vote"] == "planning/physics"  # its oracle failed too
+    assert causes["icp_global-surface_refine"] == "planning/physics"  # its oracle failed too
     assert causes["icp_global"] == "none"

@@ -132,7 +132,7 @@ def test_cli_rejects_unknown_policy_with_one_line(tmp_path):
 def test_cli_rejects_an_unknown_stage_before_any_trial(tmp_path):
     cmd = [sys.executable, "-m", "fmgrasp_env", "evaluate", "--policies", "fm", "oracle"]
     proc = subprocess.run(
-        [*cmd, "--disable-stage", "ring_vote", "nope", "--out", str(tmp_path)],
+        [*cmd, "--disable-stage", "surface_refine", "nope", "--out", str(tmp_path)],
         capture_output=True,
         text=True,
         timeout=120,

@@ -116,21 +116,21 @@ def test_an_import_path_makes_the_class_with_the_seed_it_accepts(installed):
 
 
 def test_stage_suffixes_reach_a_correspondence_policy_subclass_only(installed):
-    p = make_policy("thirdparty_policy:MyCorrespondence-ring_vote-replan", seed=2)
+    p = make_policy("thirdparty_policy:MyCorrespondence-surface_refine-replan", seed=2)
     assert type(p).__name__ == "MyCorrespondence" and p.seed == 2
-    assert p.transfer.disable == ("ring_vote", "replan") and p.replan is None
+    assert p.transfer.disable == ("surface_refine", "replan") and p.replan is None
     assert make_policy("thirdparty_policy:MyCorrespondence").transfer.disable == ()
     with pytest.raises(InvalidParameterError, match="only of the provided policies and of"):
-        check_policy_name("thirdparty_policy:MyPolicy-ring_vote")
+        check_policy_name("thirdparty_policy:MyPolicy-surface_refine")
     with pytest.raises(PolicyConstructionError, match="does not pass transfer= on"):
-        check_policy_name("thirdparty_policy:DropsTransfer-ring_vote")
+        check_policy_name("thirdparty_policy:DropsTransfer-surface_refine")
 
 
 def test_an_entry_point_names_a_policy_and_provided_names_win(installed):
     p = make_policy("mine", seed=4)
     assert type(p).__name__ == "MyPolicy" and p.seed == 4
     with pytest.warns(FMGraspWarning, match="provided policy fm shadows the entry point fm"):
-        check_policy_name("fm-ring_vote")
+        check_policy_name("fm-surface_refine")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         check_policy_name("fm")  # once is enough
@@ -192,7 +192,7 @@ def test_the_cli_evaluates_third_party_policies_in_worker_processes(site, tmp_pa
         ("thirdparty_policy:NotAPolicy", "class NotAPolicy has no plan(task, reachable)"),
         ("thirdparty_policy:makes_no_policy", "returned an instance of object, which has no plan"),
         ("thirdparty_policy:Broken", "Broken() raised RuntimeError: no licence for this solver"),
-        ("thirdparty_policy:MyPolicy-ring_vote", "can be left out only of the provided"),
+        ("thirdparty_policy:MyPolicy-surface_refine", "can be left out only of the provided"),
         ("thirdparty_policy:MyCorrespondence-ringvote", "unknown transfer stage 'ringvote'"),
     ],
 )

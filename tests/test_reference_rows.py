@@ -23,7 +23,10 @@ the fit 5.1 → 5.6 mm, slip 6.643 → 6.873 mm, the same shake failure; and re-
 scenes began at the object's rest pose instead of its sampled placement (the teddy rocks 3°
 from it; the pliers 0.5°): the teddy C2 fm and oracle rows now fail the rotation instead of the
 shake (turned 15° in both), the cpd pliers row's fit lost its inliers (region match error 67 →
-72 mm, the same lift failure), the other rows moved in the third or fourth digit. Running
+72 mm, the same lift failure), the other rows moved in the third or fourth digit; and
+re-recorded when the ablation removed the ``refine_guard`` and ``ring_vote`` stages: the guard
+had undone the surface refinement of the teddy C2 arm (fm and oracle), which is now kept
+(shift 8.4 mm), so both pass the rotation and fail the shake instead (turned 15°). Running
 the same trials must give the same rows: a change that moves any of them changes behaviour and
 must say so, re-recording the file with the reason in its commit.
 

@@ -36,17 +36,16 @@ def pipe_full(pipe_task):
 def test_unknown_stage_names_are_refused_with_the_valid_ones():
     with pytest.raises(InvalidParameterError, match="valid: slender_roll, symmetry_turn"):
         TransferParams(disable=("ring_votes",))
-    with pytest.raises(InvalidParameterError, match="n_fits"):
-        TransferParams(ring_vote=type(TransferParams().ring_vote)(n_fits=0))
     assert TransferParams(disable="replan").disable == ("replan",)
 
 
 def test_without_adds_stages_in_order():
     p = TransferParams(disable=("replan",))
-    assert not p.enabled("replan") and p.enabled("ring_vote")
-    assert p.without("ring_vote").disable == ("replan", "ring_vote")
-    with pytest.raises(InvalidParameterError, match="unknown transfer stage 'clear_opening'"):
-        TransferParams(disable=("clear_opening",))  # removed by the ablation
+    assert not p.enabled("replan") and p.enabled("surface_refine")
+    assert p.without("surface_refine").disable == ("replan", "surface_refine")
+    for removed in ("clear_opening", "ring_vote", "refine_guard"):  # removed by ablations
+        with pytest.raises(InvalidParameterError, match=f"unknown transfer stage '{removed}'"):
+            TransferParams(disable=(removed,))
 
 
 @pytest.mark.parametrize("stage", STAGES)
@@ -79,7 +78,7 @@ def test_every_stage_can_be_left_out(pipe_task, pipe_full, stage):
         assert np.array_equal(res.T_world_tool, res.T_region @ model.grasps.T_world_tool[0])
 
 
-def test_ring_vote_off_fits_once(pipe_task, monkeypatch):
+def test_the_transfer_fits_the_region_once_from_its_seed(pipe_task, monkeypatch):
     model, V, F, s2t = pipe_task
     seeds: list[int] = []
     real = algorithm.fit_region
@@ -90,11 +89,6 @@ def test_ring_vote_off_fits_once(pipe_task, monkeypatch):
 
     monkeypatch.setattr(algorithm, "fit_region", counting)
     transfer_grasp(model, V, F, s2t, lambda T: True, seed=7)
-    assert seeds == [7, 8, 9, 10]
-    seeds.clear()
-    transfer_grasp(
-        model, V, F, s2t, lambda T: True, seed=7, params=TransferParams(disable=("ring_vote",))
-    )
     assert seeds == [7]
 
 
@@ -190,9 +184,9 @@ def test_array_digest_sees_content_shape_and_dtype():
 def test_a_policy_name_can_leave_stages_out():
     from fmgrasp_env.transfer.policies import FunctionalMapPolicy, make_policy, split_policy_name
 
-    p = make_policy("fm-ring_vote-replan", seed=3)
-    assert isinstance(p, FunctionalMapPolicy) and p.name == "fm-ring_vote-replan"
-    assert p.transfer.disable == ("ring_vote", "replan") and p.replan is None and p.seed == 3
+    p = make_policy("fm-surface_refine-replan", seed=3)
+    assert isinstance(p, FunctionalMapPolicy) and p.name == "fm-surface_refine-replan"
+    assert p.transfer.disable == ("surface_refine", "replan") and p.replan is None and p.seed == 3
     assert make_policy("oracle").transfer == TransferParams()
     assert split_policy_name("cpd") == ("cpd", ())
     with pytest.raises(InvalidParameterError, match="unknown transfer stage 'ringvote'"):
@@ -210,8 +204,8 @@ def test_variant_failures_are_attributed_against_the_oracle_of_the_same_variant(
 
     rows = [
         row("oracle", "1", "1", "1", "1"),
-        row("oracle-ring_vote", "1", "0", "0", "1"),
-        row("fm-ring_vote", "1", "0", "0", "1"),
+        row("oracle-surface_refine", "1", "0", "0", "1"),
+        row("fm-surface_refine", "1", "0", "0", "1"),
         row("fm-replan", "1", "0", "0", "1"),
     ]
     attribute_failures(rows)

@@ -1,6 +1,6 @@
 """The ablation: the FM transfer with each of its stages left out, on data nothing was tuned on.
 
-Each variant is the policy name with one stage left out (``fm-ring_vote``, ``fm-orientation``;
+Each variant is the policy name with one stage left out (``fm-replan``, ``fm-orientation``;
 :func:`~fmgrasp_env.transfer.policies.make_policy`): the transfer stages of
 :data:`~fmgrasp_env.transfer.params.STAGES` and the correspondence's own switches
 (:attr:`~fmgrasp_env.transfer.policies.FunctionalMapPolicy.switches`: the orientation term,

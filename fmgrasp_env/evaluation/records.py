@@ -213,7 +213,7 @@ def attribute_failures(rows: list[dict[str, str]]) -> None:
 
 
 def _base(row: Mapping[str, str]) -> str:
-    """The policy of a row without the transfer stages its name leaves out (``fm-ring_vote`` → ``fm``)."""
+    """The policy of a row without the transfer stages its name leaves out (``fm-replan`` → ``fm``)."""
     return split_policy_name(row["policy"])[0]
 
 

@@ -237,7 +237,7 @@ def summary(rows: Sequence[dict[str, str]]) -> str:
     """Totals per method, one line each, for the terminal: success in % [95 % interval]."""
     lines = []
     order = policy_order(rows)
-    width = max([7, *(len(p) for p in order)])  # cpd_global, fm-ring_vote: one column still
+    width = max([7, *(len(p) for p in order)])  # cpd_global, fm-surface_refine: one column still
     for p in order:
         n = success_counts(rows, p)[0]
         tests = "  ".join(

@@ -117,9 +117,7 @@ def transfer_grasp(
         model, target_vertices, target_faces, np.asarray(source_to_target), params,
         cache if cache is not None else default_source_cache(), seed,
     )  # fmt: skip
-    n_fits = params.ring_vote.n_fits if params.enabled("ring_vote") else 1
-    fits = [fit_region(ctx, seed + k) for k in range(n_fits)]
-    best = params.ring_vote.choose(fits, ctx) if params.enabled("ring_vote") else fits[0]
+    best = fit_region(ctx, seed)
     info: dict[str, Any] = {
         "region_residual": best.fit.rms,
         "inlier_fraction": float(best.fit.inliers.mean()),

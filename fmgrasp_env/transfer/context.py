@@ -114,7 +114,7 @@ class TransferContext:
 
     @property
     def ring_votes(self) -> bool:
-        """Whether the ring is large enough to vote among fits."""
+        """Whether the ring is large enough to choose among candidate fits."""
         return len(self.ring) >= MIN_RING_VERTICES
 
     @cached_property

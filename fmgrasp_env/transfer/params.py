@@ -10,8 +10,6 @@ from typing import Any
 from fmgrasp_env.errors import InvalidParameterError
 from fmgrasp_env.transfer.replan import ReplanParams
 from fmgrasp_env.transfer.stages import (
-    RefineGuard,
-    RingVote,
     SlenderRoll,
     SurfaceRefine,
     SymmetryTurn,
@@ -25,14 +23,12 @@ STAGES = (
     "slender_roll",
     "symmetry_turn",
     "surface_refine",
-    "refine_guard",
-    "ring_vote",
     "upright_retry",
     "contacts_from_fit",
     "replan",
 )
 
-_FIT_STAGES = ("slender_roll", "symmetry_turn", "surface_refine", "refine_guard")
+_FIT_STAGES = ("slender_roll", "symmetry_turn", "surface_refine")
 
 
 @dataclass(frozen=True)
@@ -59,12 +55,11 @@ class TransferParams:
 
     Attributes:
         fit: the robust fit.
-        slender_roll, symmetry_turn, surface_refine, refine_guard: fit stages, in this order.
-        ring_vote: fits from several seeds and the choice among them.
+        slender_roll, symmetry_turn, surface_refine: fit stages, in this order.
         upright_retry: the yaw-only refit tried when no transferred grasp passes the IK check.
         replan: the local re-planning's weights and search; its seed is the transfer's.
-        ring_width: the ring of source vertices around the region that symmetry_turn and
-            ring_vote consult, m.
+        ring_width: the ring of source vertices around the region that symmetry_turn
+            consults, m.
         max_grasps: ranked grasps tried by the IK check before giving up.
         disable: names of stages left out.
     """
@@ -73,8 +68,6 @@ class TransferParams:
     slender_roll: SlenderRoll = field(default_factory=SlenderRoll)
     symmetry_turn: SymmetryTurn = field(default_factory=SymmetryTurn)
     surface_refine: SurfaceRefine = field(default_factory=SurfaceRefine)
-    refine_guard: RefineGuard = field(default_factory=RefineGuard)
-    ring_vote: RingVote = field(default_factory=RingVote)
     upright_retry: UprightRetry = field(default_factory=UprightRetry)
     replan: ReplanParams = field(default_factory=ReplanParams)
     ring_width: float = 0.05
@@ -91,10 +84,6 @@ class TransferParams:
             )
         if self.max_grasps < 1:
             raise InvalidParameterError(f"max_grasps must be at least 1, got {self.max_grasps}")
-        if self.ring_vote.n_fits < 1:
-            raise InvalidParameterError(
-                f"ring_vote.n_fits must be at least 1, got {self.ring_vote.n_fits}"
-            )
 
     def enabled(self, name: str) -> bool:
         """Whether stage ``name`` runs."""

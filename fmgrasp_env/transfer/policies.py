@@ -305,7 +305,7 @@ POLICIES: dict[str, type[CorrespondencePolicy]] = {
 
 
 def split_policy_name(name: str) -> tuple[str, tuple[str, ...]]:
-    """A policy name and the transfer stages it leaves out: ``"fm-ring_vote"`` → ``("fm", ("ring_vote",))``."""
+    """A policy name and the transfer stages it leaves out: ``"fm-replan"`` → ``("fm", ("replan",))``."""
     base, *stages = name.split("-")
     return base, tuple(stages)
 
@@ -419,8 +419,8 @@ def make_policy(name: str, **kwargs: Any) -> TransferPolicy:
       class implementing :class:`TransferPolicy` or a factory returning one. It is called with
       ``kwargs``, but without ``seed`` unless its signature takes it.
 
-    A name may leave transfer stages out, each after a ``-``: ``"fm-ring_vote-surface_refine"``
-    is :class:`FunctionalMapPolicy` with ``TransferParams(disable=("ring_vote", "surface_refine"))``
+    A name may leave transfer stages out, each after a ``-``: ``"fm-replan-surface_refine"``
+    is :class:`FunctionalMapPolicy` with ``TransferParams(disable=("replan", "surface_refine"))``
     (the stage names: :data:`~fmgrasp_env.transfer.params.STAGES`); a policy class's own
     correspondence switches (:attr:`FunctionalMapPolicy.switches`: ``fm-orientation``) become its
     match options. A provided policy keeps that

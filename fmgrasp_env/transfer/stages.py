@@ -2,10 +2,10 @@
 
 A *fit stage* takes the region's current :class:`RegionFit` and returns a new one, with its own
 diagnostics added to ``info`` (each named once; they reach ``Grasp.info`` and ``trials.csv``
-unchanged). :class:`RingVote` chooses among fits from several RANSAC seeds. Every stage can be
-left out by name (``TransferParams(disable=("ring_vote",))``); ``docs/decisions.md`` records why
-each exists, what it was measured to do, and the ablation that removed three grasp stages
-(``off_region_contacts``, ``clear_opening``, ``replan_rescue``).
+unchanged). Every stage can be left out by name (``TransferParams(disable=("replan",))``);
+``docs/decisions.md`` records why each exists, what it was measured to do, and the ablations
+that removed three grasp stages (``off_region_contacts``, ``clear_opening``, ``replan_rescue``)
+and two fit stages (``refine_guard``, ``ring_vote``).
 
 World frame, metres, radians (``docs/conventions.md``).
 """
@@ -34,9 +34,7 @@ from fmgrasp_env.transfer.rigid import (
 from fmgrasp_env.transfer.surface import refine_region_fit, region_symmetries
 
 __all__ = [
-    "RefineGuard",
     "RegionFit",
-    "RingVote",
     "SlenderRoll",
     "SurfaceRefine",
     "SymmetryTurn",
@@ -56,7 +54,6 @@ class RegionFit:
             or the fit's own image once a stage has overruled them).
         seed: the RANSAC seed this fit started from.
         fixed_axis: ``(3,)`` source-frame long axis whose roll a prior fixed (None: free).
-        T_unrefined: ``T`` before :class:`SurfaceRefine` (None: not refined).
         info: diagnostics the stages wrote.
     """
 
@@ -65,7 +62,6 @@ class RegionFit:
     matches: np.ndarray
     seed: int = 0
     fixed_axis: np.ndarray | None = None
-    T_unrefined: np.ndarray | None = None
     info: dict[str, Any] = field(default_factory=dict)
 
     def replace(self, **changes: Any) -> RegionFit:
@@ -222,65 +218,7 @@ class SurfaceRefine:
             iterations=self.iterations,
             fixed_axis=fit.fixed_axis,
         )
-        return fit.replace(T=T, T_unrefined=fit.T).with_info(
-            region_refine_shift=_mean_shift(T, fit.T, P)
-        )
-
-
-@dataclass(frozen=True)
-class RefineGuard:
-    """The surface refinement is undone where it breaks a rigid agreement of the matches.
-
-    A region that bends (a limb) has no rigid pose on the deformed surface, and ICP can slide
-    it off matches that agreed on one. When at least ``agreement`` of the matches lie within
-    the inlier threshold before the refinement and the refinement keeps fewer than ``keep``
-    times that share, the unrefined fit is restored (``region_refine_shift`` becomes 0).
-
-    Attributes:
-        agreement: share of inlying matches from which the matches are trusted.
-        keep: share of that agreement the refinement must keep.
-    """
-
-    name: ClassVar[str] = "refine_guard"
-    agreement: float = 0.5
-    keep: float = 0.8
-
-    def __call__(self, fit: RegionFit, ctx: TransferContext) -> RegionFit:
-        if fit.T_unrefined is None:
-            return fit
-        P, thr = ctx.region_points, fit.fit.threshold
-        before = _inlier_share(fit.T_unrefined, P, fit.matches, thr)
-        after = _inlier_share(fit.T, P, fit.matches, thr)
-        if before >= self.agreement and after < self.keep * before:
-            T = fit.T_unrefined
-            return fit.replace(T=T).with_info(region_refine_shift=_mean_shift(T, T, P))
-        return fit
-
-
-@dataclass(frozen=True)
-class RingVote:
-    """Fits from several RANSAC seeds; the ring around the region chooses among them.
-
-    RANSAC's largest consensus can be a wrong one when few of a region's matches agree. The
-    ring of source vertices around the region takes no part in that vote: a fit from another
-    seed replaces the first only if it lays the ring nearer the ring's own matches by the
-    factor ``margin`` (median distance). Off: one fit, from the base seed.
-
-    Attributes:
-        n_fits: fits, from seeds ``seed, seed + 1, ...``.
-        margin: factor by which another fit must beat the first.
-    """
-
-    name: ClassVar[str] = "ring_vote"
-    n_fits: int = 4
-    margin: float = 0.5
-
-    def choose(self, fits: Sequence[RegionFit], ctx: TransferContext) -> RegionFit:
-        """The fit the ring agrees with (the first unless another beats it)."""
-        if len(fits) < 2 or not ctx.ring_votes:
-            return fits[0]
-        k = context_choice([f.T for f in fits], ctx.ring_points, ctx.ring_matches, self.margin)
-        return fits[k]
+        return fit.replace(T=T).with_info(region_refine_shift=_mean_shift(T, fit.T, P))
 
 
 @dataclass(frozen=True)
@@ -311,7 +249,3 @@ class UprightRetry:
 
 def _mean_shift(T: np.ndarray, T0: np.ndarray, P: np.ndarray) -> float:
     return float(np.linalg.norm(transform_points(T, P) - transform_points(T0, P), axis=1).mean())
-
-
-def _inlier_share(T: np.ndarray, P: np.ndarray, Q: np.ndarray, threshold: float) -> float:
-    return float((np.linalg.norm(transform_points(T, P) - Q, axis=1) < threshold).mean())
