@@ -144,7 +144,8 @@ def capture_views(
     whole length. Each candidate camera pose is tried at a few rolls about the optical axis;
     the first with a converged, collision-free IK solution is used. The arm is set to that
     solution (forward kinematics only) and the actual camera pose is read back for the
-    back-projection; afterwards the arm is put back where it was.
+    back-projection; afterwards the arm is put back where it was, and ``robot``'s IK memory
+    (warm start, solved targets) is as before the capture (:meth:`Robot.isolated`).
 
     Args:
         scene: the scene to render (its object is not moved).
