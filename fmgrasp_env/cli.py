@@ -345,7 +345,7 @@ def _demo(args: argparse.Namespace) -> int:
 
     import gymnasium as gym
 
-    import fmgrasp_env  # noqa: F401
+    import fmgrasp_env
     from fmgrasp_env.assets import dataset
     from fmgrasp_env.evaluation import visuals as viz
     from fmgrasp_env.evaluation.outputs import writable_dir
@@ -358,7 +358,7 @@ def _demo(args: argparse.Namespace) -> int:
     print(f"dataset ok: {n} configurations of {len(dataset.FAMILIES)} families")
     viz.render_contact_sheet(rows, out / "dataset.png")
     t0 = time.perf_counter()
-    env = gym.make("FMGrasp-v1", object="teddy", config=args.config)
+    env = gym.make(fmgrasp_env.ENV_IDS[0], object="teddy", config=args.config)
     base: Any = env.unwrapped
     _, info = env.reset(seed=args.seed)
     task = info["task"]

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from fmgrasp_env import ENV_IDS
 from fmgrasp_env.errors import (
     FMGraspError,
     FMGraspWarning,
@@ -56,8 +57,9 @@ __all__ = [
     "trial_specs",
 ]
 
-#: The environment every trial runs in.
-ENV_ID = "FMGrasp-v1"
+#: The environment every trial runs in: the default-object id (``"FMGrasp-vN"``), so a version
+#: bump of :data:`fmgrasp_env.ENV_IDS` reaches the runs.
+ENV_ID = ENV_IDS[0]
 
 
 @dataclass(frozen=True)
