@@ -223,6 +223,40 @@ def test_a_capture_leaves_the_robots_ik_memory_as_it_found_it(box_reconstruction
     assert robot._solved == {}
 
 
+def test_the_capture_renderer_gives_the_default_renderers_depth_and_restores_the_model(
+    box_reconstruction,
+):
+    # The capture's renderer is made with a camera-sized framebuffer and no shadow map; the
+    # depth it reads must be the default renderer's, and the model's buffers (the video's)
+    # must be as before.
+    import mujoco
+
+    from fmgrasp_env.perception.views import _capture_renderer, _render
+
+    scene, result, _ = box_reconstruction
+    m, d = scene.model, scene.data
+    vis = (m.vis.global_.offwidth, m.vis.global_.offheight, m.vis.quality.shadowsize)
+    cam = scene.wrist_camera
+    w, h = (int(x) for x in m.cam_resolution[cam])
+    assert (w, h) != vis[:2] and vis[2] > 0  # otherwise the test compares nothing
+    q_before = scene.q
+    d.qpos[scene.arm_qpos] = result.views[3].q
+    mujoco.mj_forward(m, d)
+    small = _capture_renderer(m, w, h)
+    default = mujoco.Renderer(m, height=h, width=w)
+    try:
+        _, a = _render(small, d, cam, rgb=False)
+        _, b = _render(default, d, cam, rgb=False)
+    finally:
+        small.close()
+        default.close()
+        d.qpos[scene.arm_qpos] = q_before
+        mujoco.mj_forward(m, d)
+    assert (m.vis.global_.offwidth, m.vis.global_.offheight, m.vis.quality.shadowsize) == vis
+    assert (a > 0).sum() > 1000
+    assert np.array_equal(a, b)
+
+
 def test_view_targets_follow_a_long_object():
     from fmgrasp_env.perception.views import view_targets
 

@@ -172,7 +172,7 @@ def capture_views(
     width, height = (int(x) for x in m.cam_resolution[cam])
     K = intrinsics(width, height, float(m.cam_fovy[cam]))
     candidates = _interleaved_candidates(target_world, params)
-    renderer = mujoco.Renderer(m, height=height, width=width)
+    renderer = _capture_renderer(m, width, height)
     q_home = scene.q
     views: list[DepthView] = []
     # The viewpoints' IK leaves the solver's memory untouched (Robot.isolated): the grasp IK
@@ -224,6 +224,27 @@ def _interleaved_candidates(target_world: np.ndarray, params: CaptureParams) -> 
     per_target = [view_candidates(t, params) for t in targets]
     # Interleave the targets' farthest-point orders, so any prefix covers every target.
     return [c[k] for k in range(max(map(len, per_target))) for c in per_target if k < len(c)]
+
+
+def _capture_renderer(m: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
+    """A renderer for the wrist camera's depth images, made without the buffers they never use.
+
+    A renderer's GL context allocates the offscreen framebuffer at the model's ``offwidth`` ×
+    ``offheight`` (the video size, 1280 × 960) and a shadow map of ``shadowsize``; the capture
+    renders only ``width`` × ``height`` with shadows off. Both are set to what the capture uses
+    while the context is made and restored afterwards, so the model is left as it was. The
+    depth images are the same bit for bit (tests/test_perception.py), and the context costs
+    ~0.02 s instead of ~0.13 s, once per capture.
+    """
+    import mujoco
+
+    vis = m.vis
+    saved = (vis.global_.offwidth, vis.global_.offheight, vis.quality.shadowsize)
+    vis.global_.offwidth, vis.global_.offheight, vis.quality.shadowsize = width, height, 0
+    try:
+        return mujoco.Renderer(m, height=height, width=width)
+    finally:
+        vis.global_.offwidth, vis.global_.offheight, vis.quality.shadowsize = saved
 
 
 def _reach(
