@@ -103,49 +103,10 @@ def test_unreachable_everywhere_raises_and_names_the_grasps_tried(pipe_task):
         transfer_grasp(
             model, V, F, s2t, lambda T: False, params=TransferParams(disable=("replan",))
         )
-    with pytest.raises(
-        UnreachableGraspError, match=r"passes the IK check, fingers either way round$"
-    ):
+    with pytest.raises(UnreachableGraspError, match=r"passes the IK check$"):
         transfer_grasp(
             model, V, F, s2t, lambda T: False, params=TransferParams(disable=("upright_retry",))
         )
-    with pytest.raises(UnreachableGraspError, match=r"passes the IK check$"):
-        transfer_grasp(
-            model, V, F, s2t, lambda T: False,
-            params=TransferParams(disable=("upright_retry", "finger_swap")),
-        )  # fmt: skip
-
-
-def test_finger_swap_takes_the_best_grasps_twin_before_the_next_grasp(pipe_task):
-    """An IK check that refuses every pose whose closing axis (tool y) points toward world -x
-    (a wrist-limit stand-in): where the best grasp's closing axis points that way, the walk
-    takes its half-turn twin, aims the re-planning at the matched contacts in the twin's finger
-    order, and the final grasp closes the other way; without the stage it walks on."""
-    from fmgrasp_env.transfer.algorithm import HALF_TURN
-
-    model, V, F, s2t = pipe_task
-    G = model.grasps.T_world_tool
-    first = int(np.flatnonzero(G[:, 0, 1] < -0.2)[0])  # a grasp whose y points toward -x
-
-    def reachable(T):
-        return T[0, 1] > -0.2
-
-    # Only that grasp and the ones ranked below it, so it is the best one.
-    from dataclasses import replace
-
-    sub = replace(model, grasps=model.grasps.take(np.arange(first, len(G))))
-    params = TransferParams(disable=("replan", "symmetry_turn", "slender_roll", "surface_refine"))
-    with_twin = transfer_grasp(sub, V, F, s2t, reachable, params=params)
-    assert with_twin.grasp_index == 0 and with_twin.info["finger_swap"] == 1.0
-    assert with_twin.T_world_tool[0, 1] > -0.2
-    carried = with_twin.T_region @ sub.grasps.T_world_tool[0]
-    assert np.allclose(with_twin.T_world_tool, carried @ HALF_TURN)
-    plain = transfer_grasp(sub, V, F, s2t, reachable, params=params.without("finger_swap"))
-    assert "finger_swap" not in plain.info
-    assert plain.grasp_index > 0
-    # The twin's -y finger is the grasp's +y finger: p_Y comes in the swapped order.
-    unswapped = transfer_grasp(sub, V, F, s2t, lambda T: True, params=params.without("finger_swap"))
-    assert np.allclose(with_twin.target_contacts, unswapped.target_contacts[::-1])
 
 
 def test_upright_retry_turns_a_tilted_region_about_the_table_normal_only(pipe_task):
@@ -177,9 +138,7 @@ def test_upright_retry_turns_a_tilted_region_about_the_table_normal_only(pipe_ta
 
     P = model.vertices_world[ids]
     assert np.allclose(res.T_region, yaw_fit(P, V_tilted[ids]), atol=1e-6)
-    with pytest.raises(
-        UnreachableGraspError, match=r"passes the IK check, fingers either way round$"
-    ):
+    with pytest.raises(UnreachableGraspError, match=r"passes the IK check$"):
         transfer_grasp(
             model, V_tilted, F, s2t, reachable, cache=LRUCache(),
             params=TransferParams(disable=("upright_retry",)),

@@ -7,10 +7,9 @@ Y and a point-to-point correspondence:
 2. a robust rigid fit T with R V_X + t ≈ V_Y (:func:`~fmgrasp_env.transfer.rigid.robust_rigid_transform`),
    passed through the fit stages (:mod:`fmgrasp_env.transfer.stages`), from several RANSAC
    seeds among which the ring around the region votes;
-3. the first ranked grasp whose transfer g_Y = T g_i passes the IK check, each grasp tried
-   with its fingers swapped right after it (``finger_swap``); if none does, the same walk with
-   the region's fit turned about the table normal only,
-   :class:`~fmgrasp_env.transfer.stages.UprightRetry`;
+3. the first ranked grasp whose transfer g_Y = T g_i passes the IK check (if none does, the
+   same walk with the region's fit turned about the table normal only,
+   :class:`~fmgrasp_env.transfer.stages.UprightRetry`);
 4. local re-planning of g_Y (:func:`~fmgrasp_env.transfer.replan.replan`, the paper's eq. 2);
 5. the grasp with its diagnostics (:class:`TransferResult`, ``info``).
 
@@ -36,7 +35,7 @@ from fmgrasp_env.transfer.replan import Reachable, matched_contacts, replan_tran
 from fmgrasp_env.transfer.rigid import robust_rigid_transform
 from fmgrasp_env.transfer.stages import RegionFit
 
-__all__ = ["HALF_TURN", "TransferResult", "fit_region", "transfer_grasp"]
+__all__ = ["TransferResult", "fit_region", "transfer_grasp"]
 
 
 @dataclass(frozen=True)
@@ -53,8 +52,7 @@ class TransferResult:
             (RMS of the fit's inliers, m), ``inlier_fraction``, ``grasp_index``,
             ``grasps_tried`` (IK checks made: of both walks when the upright retry ran),
             ``upright_retry`` (1 when the retry's fit was used, 0 when it was not needed;
-            absent when the stage is left out), ``finger_swap`` (1 when the grasp is
-            executed with its fingers swapped, :data:`HALF_TURN`; absent when left out), ``contact_error_before`` / ``_after`` (mean
+            absent when the stage is left out), ``contact_error_before`` / ``_after`` (mean
             pad-contact error of g_Y / g'_Y, m), and those of the fit stages
             (``region_symmetry``, ``region_refine_shift``, ...). The ``region_*`` values and
             ``inlier_fraction`` describe the staged fit, also when the retry replaced it.
@@ -136,23 +134,12 @@ def _contacts_map(ctx: TransferContext, T: np.ndarray) -> np.ndarray:
     return s2t
 
 
-#: A half-turn about the tool's approach axis (z): a parallel-jaw grasp with its two identical
-#: fingers swapped, the same grasp of the object reached by another arm configuration.
-HALF_TURN = np.diag([-1.0, -1.0, 1.0, 1.0])
-
-
-def _first_reachable(
-    T: np.ndarray, grasps: np.ndarray, reachable: Reachable, twins: bool
-) -> tuple[int, bool]:
-    """``(index, twin)`` of the first of ``grasps (n, 4, 4)`` whose transfer ``T g`` passes IK
-    (``(-1, False)`` if none does); with ``twins`` each grasp's finger-swapped twin
-    ``T g HALF_TURN`` is tried right after it, before the next grasp."""
+def _first_reachable(T: np.ndarray, grasps: np.ndarray, reachable: Reachable) -> int:
+    """Index of the first of ``grasps (n, 4, 4)`` whose transfer ``T g`` passes IK, or -1."""
     for i, g in enumerate(grasps):
         if reachable(T @ g):
-            return i, False
-        if twins and reachable(T @ g @ HALF_TURN):
-            return i, True
-    return -1, False
+            return i
+    return -1
 
 
 def _walk(
@@ -163,36 +150,28 @@ def _walk(
     grasps = model.grasps
     tv, tf = ctx.target_vertices, ctx.target_faces
     n = min(params.max_grasps, len(grasps))
-    twins = params.enabled("finger_swap")
-    chosen, twin = _first_reachable(T, grasps.T_world_tool[:n], reachable, twins)
+    chosen = _first_reachable(T, grasps.T_world_tool[:n], reachable)
     tried = n if chosen < 0 else chosen + 1
     retry = params.enabled("upright_retry")
     if retry:
         info["upright_retry"] = 0.0
     if chosen < 0 and retry:
         T_up = params.upright_retry(best, ctx)
-        chosen, twin = _first_reachable(T_up, grasps.T_world_tool[:n], reachable, twins)
+        chosen = _first_reachable(T_up, grasps.T_world_tool[:n], reachable)
         if chosen >= 0:
             T = T_up
             tried = n + chosen + 1
             info["upright_retry"] = 1.0
     if chosen < 0:
         retried = " (and turned about the table normal only)" if retry else ""
-        swapped = ", fingers either way round" if twins else ""
         raise UnreachableGraspError(
             f"none of the first {n} transferred grasps of {model.region_name or 'the region'} "
-            f"passes the IK check{swapped}{retried}"
+            f"passes the IK check{retried}"
         )
-    if twins:
-        info["finger_swap"] = float(twin)
     s2t = _contacts_map(ctx, T)
-    T_src = grasps.T_world_tool[chosen]
-    contacts = grasps.contacts_world[chosen]
-    if twin:  # the twin's -y finger is the grasp's +y finger
-        T_src, contacts = T_src @ HALF_TURN, contacts[::-1]
-    g_Y = T @ T_src
+    g_Y = T @ grasps.T_world_tool[chosen]
     opening = float(grasps.opening[chosen])
-    p_Y = matched_contacts(contacts, model.vertices_world, tv, s2t)
+    p_Y = matched_contacts(model, chosen, tv, s2t)
     info.update(grasp_index=chosen, grasps_tried=tried)
     if not params.enabled("replan"):
         c, _ = finger_contacts(tv, tf, g_Y, opening)
@@ -200,7 +179,7 @@ def _walk(
         info.update(contact_error_before=err, contact_error_after=err)
         return TransferResult(g_Y, opening, T, chosen, p_Y, info)
     replan_params = dataclasses.replace(params.replan, seed=ctx.seed)
-    rp = replan_transferred(T_src, contacts, T, p_Y, opening, tv, tf, reachable, replan_params)
+    rp = replan_transferred(model, chosen, T, p_Y, opening, tv, tf, reachable, replan_params)
     info.update(
         contact_error_before=rp.contact_error_before,
         contact_error_after=rp.contact_error_after if rp.reachable else rp.contact_error_before,

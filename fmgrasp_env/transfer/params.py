@@ -23,7 +23,6 @@ STAGES = (
     "slender_roll",
     "symmetry_turn",
     "surface_refine",
-    "finger_swap",
     "upright_retry",
     "contacts_from_fit",
     "replan",
@@ -58,9 +57,6 @@ class TransferParams:
         fit: the robust fit.
         slender_roll, symmetry_turn, surface_refine: fit stages, in this order.
         upright_retry: the yaw-only refit tried when no transferred grasp passes the IK check.
-            (``finger_swap``, a switch without parameters, tries each grasp's half-turn twin
-            about its approach axis right after it in the IK walk: the fingers are identical,
-            so the twin holds the object the same way with the wrist turned by π.)
         replan: the local re-planning's weights and search; its seed is the transfer's.
         ring_width: the ring of source vertices around the region that symmetry_turn
             consults, m.

@@ -235,26 +235,17 @@ def _cross_entropy(cost: _ReplanCost, p: ReplanParams) -> tuple[np.ndarray, np.n
 
 
 def matched_contacts(
-    source_contacts: np.ndarray,
-    source_vertices: np.ndarray,
-    target_vertices: np.ndarray,
-    source_to_target: np.ndarray,
+    model, index: int, target_vertices: np.ndarray, source_to_target: np.ndarray
 ) -> np.ndarray:
-    """p_Y: the source contacts' ``(2, 3)`` nearest source vertices, mapped to the target (2, 3).
-
-    Args:
-        source_contacts: ``(2, 3)`` a source grasp's finger contacts, world frame, m.
-        source_vertices: ``(n_s, 3)`` the source surface where its grasps were planned.
-        target_vertices: ``(n_t, 3)`` the target surface.
-        source_to_target: ``(n_s,)`` the map.
-    """
-    nearest = cKDTree(source_vertices).query(source_contacts)[1]
+    """p_Y: the source contacts' nearest source vertices, mapped to the target (2, 3)."""
+    p_c = model.grasps.contacts_world[index]
+    nearest = cKDTree(model.vertices_world).query(p_c)[1]
     return target_vertices[source_to_target[nearest]]
 
 
 def replan_transferred(
-    T_source_grasp: np.ndarray,
-    source_contacts: np.ndarray,
+    model,
+    index: int,
     T_region: np.ndarray,
     target_contacts: np.ndarray,
     opening: float,
@@ -263,9 +254,8 @@ def replan_transferred(
     reachable: Reachable,
     params: ReplanParams,
 ) -> ReplanResult:
-    """:func:`replan` of the source grasp ``T_source_grasp`` (its finger contacts
-    ``source_contacts (2, 3)``, world frame) carried by ``T_region``, toward p_Y."""
-    T_src = T_source_grasp
+    """:func:`replan` of source grasp ``index`` carried by ``T_region``, toward p_Y."""
+    T_src = model.grasps.T_world_tool[index]
     return replan(
         T_region @ T_src,
         target_contacts,
@@ -273,6 +263,6 @@ def replan_transferred(
         target_faces,
         opening,
         reachable,
-        source_contacts_tool=(np.asarray(source_contacts) - T_src[:3, 3]) @ T_src[:3, :3],
+        source_contacts_tool=(model.grasps.contacts_world[index] - T_src[:3, 3]) @ T_src[:3, :3],
         params=params,
     )
