@@ -18,7 +18,8 @@ Stages (each timed in ``Correspondence.timings``):
    one-directional ZoomOut left the cable at 0.026 mean error (cross-sections twisted along
    the cord), the bijective variant at 0.003-0.007, at similar cost;
 7. ``select``: of the refined starts, the one whose ``C`` commutes best with the two
-   Laplacians (:func:`laplacian_commutativity`);
+   Laplacians (:func:`laplacian_commutativity`); when the probed starts already agree
+   (``FMOptions.agree_gap``) only the best-commuting one was refined;
 8. ``polish``: ``n_full`` bijective iterations on every vertex of both shapes for the chosen
    start, whose last matches are the returned maps in both directions (each iteration's two
    directions share one matrix product, :func:`~correspondence.pointwise.nearest_both_ways`).
@@ -160,6 +161,14 @@ class FMOptions:
     n_subsample: int = 1000
     """Target vertices (farthest-point sample) used inside ZoomOut iterations and for ranking
     symmetry candidates; 0 uses all of them."""
+    agree_gap: float = 0.15
+    """With ``select="refined"``: when every start's map has the same size (the symmetry probes
+    grow them all to ``k_probe``) and each lies within this relative distance
+    ``‖C_i − C_best‖ / ‖C_best‖`` of the best-commuting one, the starts have reached the same
+    map and only that one is refined (one growth instead of one per start). 0 always refines
+    every start. Chosen on the dev pairs: every pair below 0.15 ended within 0.0007 geodesic
+    error of refining both; the starts that swapped the pliers' halves differed by 1.07–1.15
+    (``docs/decisions.md``)."""
 
     def __post_init__(self) -> None:
         if self.refine not in REFINEMENTS:
@@ -196,6 +205,8 @@ class FMOptions:
             )
         if self.n_wks < 1:
             raise InvalidOptionError(f"n_wks must be >= 1, got {self.n_wks}")
+        if not np.isfinite(self.agree_gap) or self.agree_gap < 0:
+            raise InvalidOptionError(f"agree_gap must be a number >= 0, got {self.agree_gap}")
 
     @property
     def starts(self) -> tuple[int, ...]:
@@ -213,6 +224,16 @@ def laplacian_commutativity(C_ts: np.ndarray, evals_s: np.ndarray, evals_t: np.n
     k_t, k_s = C_ts.shape
     D = C_ts * evals_s[None, :k_s] - evals_t[:k_t, None] * C_ts
     return float(np.sum(D**2) / max(np.sum(C_ts**2), 1e-300))
+
+
+def _start_gap(starts: list[tuple[float, np.ndarray]]) -> float:
+    """Largest ``‖C_i − C_best‖ / ‖C_best‖`` over the starts, ``C_best`` the best-commuting
+    start's map; inf when the maps differ in size (not comparable)."""
+    best = min(starts, key=lambda s: s[0])[1]
+    if any(C.shape != best.shape for _, C in starts):
+        return float("inf")
+    norm = max(float(np.linalg.norm(best)), 1e-300)
+    return max(float(np.linalg.norm(C - best)) / norm for _, C in starts)
 
 
 def _descriptors(spec: Spectrum, opts: FMOptions, landmarks: np.ndarray | None) -> np.ndarray:
@@ -487,11 +508,15 @@ def match_fm(source: Mesh, target: Mesh, opts: FMOptions) -> Correspondence:
             )
             timer.lap("symmetry")
         starts.append((laplacian_commutativity(C, src.evals, tgt.evals), C))
-    if opts.select == "probe":
+    if len(starts) > 1:
+        info["start_gap"] = _start_gap(starts)
+    agree = len(starts) > 1 and info["start_gap"] < opts.agree_gap
+    if opts.select == "probe" or agree:
         # Pick the start on its probed map and refine only that one (half the refinement).
         info["start_scores"] = [score for score, _ in starts]
         choice = int(np.argmin(info["start_scores"]))
         chosen = _refine(starts[choice][1], src, tgt, opts, k_final, sub, src_sub)
+        info["starts_refined"] = 1
         timer.lap("refine")
     else:
         results = []
@@ -501,6 +526,7 @@ def match_fm(source: Mesh, target: Mesh, opts: FMOptions) -> Correspondence:
         info["start_scores"] = [
             laplacian_commutativity(_map_of(r), src.evals, tgt.evals) for r in results
         ]
+        info["starts_refined"] = len(results)
         choice = int(np.argmin(info["start_scores"]))
         chosen = results[choice]
     info["start_choice"] = opts.starts[choice]

@@ -341,3 +341,21 @@ def test_several_optimisation_starts_report_their_choice(bumpy: cr.Mesh) -> None
         cr.match(bumpy, bumpy, k_opt=(1, 20))
     with pytest.raises(cr.InvalidOptionError, match="k_opt"):
         cr.match(bumpy, bumpy, k_opt=())
+
+
+def test_starts_that_agree_after_the_probes_are_refined_once(bumpy: cr.Mesh) -> None:
+    # A shuffled copy: both starts' probed maps are the identity up to rounding, so the
+    # default refines one of them; with agree_gap=0 both are refined, to the same result.
+    perm = np.random.default_rng(5).permutation(bumpy.n_vertices)
+    target = bumpy.permuted(perm)
+    once = cr.match(bumpy, target, k_opt=(10, 20), n_eig=40, symmetry="extrinsic")
+    both = cr.match(bumpy, target, k_opt=(10, 20), n_eig=40, symmetry="extrinsic", agree_gap=0.0)
+    assert once.info["start_gap"] == both.info["start_gap"] < 0.15
+    assert (once.info["starts_refined"], both.info["starts_refined"]) == (1, 2)
+    assert np.array_equal(once.target_to_source, perm)
+    assert np.array_equal(both.target_to_source, perm)
+    # Without probes the starts keep their own sizes and are not compared.
+    off = cr.match(bumpy, target, k_opt=(10, 20), n_eig=40, symmetry="off")
+    assert off.info["start_gap"] == float("inf")
+    with pytest.raises(cr.InvalidOptionError, match="agree_gap"):
+        cr.match(bumpy, target, agree_gap=-1.0)
