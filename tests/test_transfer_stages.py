@@ -99,47 +99,14 @@ def test_unreachable_everywhere_raises_and_names_the_grasps_tried(pipe_task):
     n = min(50, len(model.grasps))
     with pytest.raises(UnreachableGraspError, match=f"none of the first {n} transferred grasps"):
         transfer_grasp(model, V, F, s2t, lambda T: False)
-    with pytest.raises(
-        UnreachableGraspError, match=r"turned about the table normal only\) or near"
-    ):
+    with pytest.raises(UnreachableGraspError, match=r"turned about the table normal only\)$"):
         transfer_grasp(
             model, V, F, s2t, lambda T: False, params=TransferParams(disable=("replan",))
         )
-    with pytest.raises(UnreachableGraspError, match=r"passes the IK check or near them$"):
+    with pytest.raises(UnreachableGraspError, match=r"passes the IK check$"):
         transfer_grasp(
             model, V, F, s2t, lambda T: False, params=TransferParams(disable=("upright_retry",))
         )
-    with pytest.raises(UnreachableGraspError, match=r"passes the IK check$"):
-        transfer_grasp(
-            model, V, F, s2t, lambda T: False,
-            params=TransferParams(disable=("upright_retry", "reach_search")),
-        )  # fmt: skip
-
-
-def test_reach_search_finds_a_reachable_pose_next_to_unreachable_transfers(pipe_task):
-    """An IK check that refuses every TCP lower than 1 cm above the highest transferred grasp:
-    no ranked transfer passes, the search around the best ones finds a pose that does, within
-    the re-planning's trust region; without the stage the transfer gives up."""
-    from fmgrasp_env.errors import UnreachableGraspError
-
-    model, V, F, s2t = pipe_task
-    free = transfer_grasp(model, V, F, s2t, lambda T: True)
-    assert free.info["reach_search"] == 0.0  # not needed
-    G = free.T_region @ model.grasps.T_world_tool
-    floor = float(G[:, 2, 3].max()) + 0.01
-
-    def reachable(T):
-        return bool(T[2, 3] > floor)
-
-    params = TransferParams(disable=("upright_retry",))
-    res = transfer_grasp(model, V, F, s2t, reachable, params=params)
-    assert res.info["reach_search"] == 1.0
-    assert reachable(res.T_world_tool)
-    g = res.T_region @ model.grasps.T_world_tool[res.grasp_index]
-    assert res.grasp_index < params.reach_search.grasps
-    assert np.linalg.norm(res.T_world_tool[:3, 3] - g[:3, 3]) < 3 * params.replan.trust_translation
-    with pytest.raises(UnreachableGraspError):
-        transfer_grasp(model, V, F, s2t, reachable, params=params.without("reach_search"))
 
 
 def test_upright_retry_turns_a_tilted_region_about_the_table_normal_only(pipe_task):
@@ -174,7 +141,7 @@ def test_upright_retry_turns_a_tilted_region_about_the_table_normal_only(pipe_ta
     with pytest.raises(UnreachableGraspError, match=r"passes the IK check$"):
         transfer_grasp(
             model, V_tilted, F, s2t, reachable, cache=LRUCache(),
-            params=TransferParams(disable=("upright_retry", "reach_search")),
+            params=TransferParams(disable=("upright_retry",)),
         )  # fmt: skip
 
 

@@ -9,8 +9,7 @@ Y and a point-to-point correspondence:
    seeds among which the ring around the region votes;
 3. the first ranked grasp whose transfer g_Y = T g_i passes the IK check (if none does, the
    same walk with the region's fit turned about the table normal only,
-   :class:`~fmgrasp_env.transfer.stages.UprightRetry`, and then a search for a reachable pose
-   near the best transfers, :class:`~fmgrasp_env.transfer.stages.ReachSearch`);
+   :class:`~fmgrasp_env.transfer.stages.UprightRetry`);
 4. local re-planning of g_Y (:func:`~fmgrasp_env.transfer.replan.replan`, the paper's eq. 2);
 5. the grasp with its diagnostics (:class:`TransferResult`, ``info``).
 
@@ -32,12 +31,7 @@ from fmgrasp_env.frames import transform_points
 from fmgrasp_env.grasping.contacts import finger_contacts
 from fmgrasp_env.transfer.context import TransferContext
 from fmgrasp_env.transfer.params import TransferParams
-from fmgrasp_env.transfer.replan import (
-    Reachable,
-    ReplanResult,
-    matched_contacts,
-    replan_transferred,
-)
+from fmgrasp_env.transfer.replan import Reachable, matched_contacts, replan_transferred
 from fmgrasp_env.transfer.rigid import robust_rigid_transform
 from fmgrasp_env.transfer.stages import RegionFit
 
@@ -58,8 +52,7 @@ class TransferResult:
             (RMS of the fit's inliers, m), ``inlier_fraction``, ``grasp_index``,
             ``grasps_tried`` (IK checks made: of both walks when the upright retry ran),
             ``upright_retry`` (1 when the retry's fit was used, 0 when it was not needed;
-            absent when the stage is left out), ``reach_search`` (likewise: 1 when the grasp is
-            the search's pose near a transfer that failed IK), ``contact_error_before`` / ``_after`` (mean
+            absent when the stage is left out), ``contact_error_before`` / ``_after`` (mean
             pad-contact error of g_Y / g'_Y, m), and those of the fit stages
             (``region_symmetry``, ``region_refine_shift``, ...). The ``region_*`` values and
             ``inlier_fraction`` describe the staged fit, also when the retry replaced it.
@@ -149,27 +142,6 @@ def _first_reachable(T: np.ndarray, grasps: np.ndarray, reachable: Reachable) ->
     return -1
 
 
-def _reach_search(
-    ctx: TransferContext, T: np.ndarray, reachable: Reachable
-) -> tuple[int, ReplanResult] | None:
-    """``(index, re-planned result)`` of the first of the best-ranked grasps around whose
-    transfer ``T g`` the re-planning's samples reach a pose that passes IK
-    (:class:`~fmgrasp_env.transfer.stages.ReachSearch`), or None."""
-    params, model = ctx.params, ctx.model
-    stage = params.reach_search
-    replan_params = dataclasses.replace(params.replan, seed=ctx.seed)
-    s2t = _contacts_map(ctx, T)
-    for i in range(min(stage.grasps, len(model.grasps))):
-        p_Y = matched_contacts(model, i, ctx.target_vertices, s2t)
-        rp = replan_transferred(
-            model, i, T, p_Y, float(model.grasps.opening[i]), ctx.target_vertices,
-            ctx.target_faces, reachable, replan_params, ik_walk=stage.checks,
-        )  # fmt: skip
-        if rp.reachable:
-            return i, rp
-    return None
-
-
 def _walk(
     ctx: TransferContext, best: RegionFit, info: dict[str, Any], reachable: Reachable
 ) -> TransferResult:
@@ -190,32 +162,17 @@ def _walk(
             T = T_up
             tried = n + chosen + 1
             info["upright_retry"] = 1.0
-    searched = None
-    if chosen < 0 and params.enabled("reach_search"):
-        searched = _reach_search(ctx, T, reachable)
-        if searched is not None:
-            chosen = searched[0]
-    if params.enabled("reach_search"):
-        info["reach_search"] = float(searched is not None)
     if chosen < 0:
         retried = " (and turned about the table normal only)" if retry else ""
-        near = " or near them" if params.enabled("reach_search") else ""
         raise UnreachableGraspError(
             f"none of the first {n} transferred grasps of {model.region_name or 'the region'} "
-            f"passes the IK check{retried}{near}"
+            f"passes the IK check{retried}"
         )
     s2t = _contacts_map(ctx, T)
     g_Y = T @ grasps.T_world_tool[chosen]
     opening = float(grasps.opening[chosen])
     p_Y = matched_contacts(model, chosen, tv, s2t)
     info.update(grasp_index=chosen, grasps_tried=tried)
-    if searched is not None:
-        _, rp = searched
-        info.update(
-            contact_error_before=rp.contact_error_before,
-            contact_error_after=rp.contact_error_after,
-        )
-        return TransferResult(rp.T_world_tool, opening, T, chosen, p_Y, info)
     if not params.enabled("replan"):
         c, _ = finger_contacts(tv, tf, g_Y, opening)
         err = float(np.linalg.norm(c - p_Y, axis=1).mean())

@@ -10,7 +10,6 @@ from typing import Any
 from fmgrasp_env.errors import InvalidParameterError
 from fmgrasp_env.transfer.replan import ReplanParams
 from fmgrasp_env.transfer.stages import (
-    ReachSearch,
     SlenderRoll,
     SurfaceRefine,
     SymmetryTurn,
@@ -25,7 +24,6 @@ STAGES = (
     "symmetry_turn",
     "surface_refine",
     "upright_retry",
-    "reach_search",
     "contacts_from_fit",
     "replan",
 )
@@ -59,8 +57,6 @@ class TransferParams:
         fit: the robust fit.
         slender_roll, symmetry_turn, surface_refine: fit stages, in this order.
         upright_retry: the yaw-only refit tried when no transferred grasp passes the IK check.
-        reach_search: the search for a reachable pose near the best transfers when neither
-            walk found one.
         replan: the local re-planning's weights and search; its seed is the transfer's.
         ring_width: the ring of source vertices around the region that symmetry_turn
             consults, m.
@@ -73,7 +69,6 @@ class TransferParams:
     symmetry_turn: SymmetryTurn = field(default_factory=SymmetryTurn)
     surface_refine: SurfaceRefine = field(default_factory=SurfaceRefine)
     upright_retry: UprightRetry = field(default_factory=UprightRetry)
-    reach_search: ReachSearch = field(default_factory=ReachSearch)
     replan: ReplanParams = field(default_factory=ReplanParams)
     ring_width: float = 0.05
     max_grasps: int = 50

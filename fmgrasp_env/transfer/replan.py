@@ -111,7 +111,6 @@ def replan(
     source_contacts_tool: np.ndarray | None = None,
     params: ReplanParams = ReplanParams(),
     gripper: GripperGeometry = PG70,
-    ik_walk: int = 0,
 ) -> ReplanResult:
     """Local re-planning of a transferred grasp g_Y toward the matched contacts p_Y.
 
@@ -128,29 +127,16 @@ def replan(
         faces: ``(m, 3)``.
         opening: jaw opening before closing, m.
         reachable: IK check.
-        ik_walk: when the search's best pose, its mean and g_Y itself all fail the IK check,
-            the samples of its first iteration (spread over the whole trust region; the later
-            ones crowd around the best pose) are checked from the lowest cost up, at most this
-            many, and the first reachable one is taken (for a g_Y that is itself out of reach;
-            0 = off).
     """
     p = params
     terms = _ReplanCost(T_world_tool, target_contacts, vertices, faces, opening, reachable,
                         source_contacts_tool, p, gripper)  # fmt: skip
-    samples: list[tuple[float, np.ndarray]] = []
-    best_xi, mean = _cross_entropy(terms, p, samples if ik_walk > 0 else None)
+    best_xi, mean = _cross_entropy(terms, p)
     # Ψ: walk the candidates from best to worst until one is reachable (IK is the costly part).
     candidates = [best_xi, mean, np.zeros(6)]
     scored = sorted(((terms(x, check_ik=True), i) for i, x in enumerate(candidates)))
     f_final, i_final = scored[0]
     xi_final = candidates[i_final]
-    if ik_walk > 0 and not terms.reached(xi_final):
-        order = sorted(range(len(samples)), key=lambda i: samples[i][0])[:ik_walk]
-        for i in order:
-            f = terms(samples[i][1], check_ik=True)
-            if terms.reached(samples[i][1]):
-                f_final, xi_final = f, samples[i][1]
-                break
     T_final = T_world_tool @ _se3_exp(xi_final)
     before = terms.contact_error(T_world_tool)[1]
     after = terms.contact_error(T_final)[1]
@@ -159,7 +145,7 @@ def replan(
         cost=float(f_final),
         contact_error_before=before,
         contact_error_after=after,
-        reachable=terms.reached(xi_final),
+        reachable=terms.ik_cache.get(np.round(xi_final, 6).tobytes(), False),
         evaluations=terms.evaluations,
     )
 
@@ -213,10 +199,6 @@ class _ReplanCost:
             )
         return float(d_units.sum()), mean_m, pad
 
-    def reached(self, xi: np.ndarray) -> bool:
-        """Whether the IK check passed at ``xi`` (False if it was not made)."""
-        return self.ik_cache.get(np.round(xi, 6).tobytes(), False)
-
     def __call__(self, xi: np.ndarray, check_ik: bool) -> float:
         p = self.p
         self.evaluations += 1
@@ -234,22 +216,16 @@ class _ReplanCost:
         return f
 
 
-def _cross_entropy(
-    cost: _ReplanCost, p: ReplanParams, scored: list[tuple[float, np.ndarray]] | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Seeded cross-entropy search of ξ without the IK term: the best sample and the final mean.
-    The first (widest) iteration's samples are appended to ``scored`` as ``(cost, ξ)`` when
-    given."""
+def _cross_entropy(cost: _ReplanCost, p: ReplanParams) -> tuple[np.ndarray, np.ndarray]:
+    """Seeded cross-entropy search of ξ without the IK term: the best sample and the final mean."""
     rng = np.random.default_rng(p.seed)
     scale = cost.scale
     mean = np.zeros(6)
     std = scale / 2
     best_xi, best_f = mean.copy(), cost(mean, check_ik=False)
-    for it in range(p.iterations):
+    for _ in range(p.iterations):
         xs = mean + std * rng.standard_normal((p.samples, 6))
         fs = np.array([cost(x, check_ik=False) for x in xs])
-        if scored is not None and it == 0:
-            scored.extend(zip(fs.tolist(), xs, strict=True))
         elite = xs[np.argsort(fs)[: max(4, p.samples // 8)]]
         mean, std = elite.mean(axis=0), elite.std(axis=0) + 1e-4 * scale
         k = int(np.argmin(fs))
@@ -277,7 +253,6 @@ def replan_transferred(
     target_faces: np.ndarray,
     reachable: Reachable,
     params: ReplanParams,
-    ik_walk: int = 0,
 ) -> ReplanResult:
     """:func:`replan` of source grasp ``index`` carried by ``T_region``, toward p_Y."""
     T_src = model.grasps.T_world_tool[index]
@@ -290,5 +265,4 @@ def replan_transferred(
         reachable,
         source_contacts_tool=(model.grasps.contacts_world[index] - T_src[:3, 3]) @ T_src[:3, :3],
         params=params,
-        ik_walk=ik_walk,
     )

@@ -247,30 +247,5 @@ class UprightRetry:
         return yaw_fit(P, Q, w if w.sum() > 1e-9 else None)
 
 
-@dataclass(frozen=True)
-class ReachSearch:
-    """When no ranked grasp's transfer passes the IK check (after the upright retry), the local
-    re-planning searches around the best-ranked transfers for a pose that does.
-
-    A transfer can land just outside the arm's reach where a grasp a few millimetres or degrees
-    away is inside it (the ranked list of a small region holds few, similar grasps). The
-    re-planning's cross-entropy search already scores poses around g_Y by contact error, pose
-    change and collisions (eq. 2 without Ψ); here the samples of its first, widest iteration are
-    then put through the IK check from the lowest cost up, at most ``checks`` per grasp, for
-    the first ``grasps`` ranked grasps in turn, and the first reachable sample is the grasp. It
-    runs only where the trial would otherwise fail as unreachable, also when ``replan`` is left
-    out (it orders the candidates by eq. 2, it does not refine a reachable grasp). Diagnostic ``reach_search``: 1 when its pose was used,
-    0 when it was not needed.
-
-    Attributes:
-        grasps: ranked grasps searched around, best first.
-        checks: IK checks per grasp (each is one grasp, pre-grasp and lift solve).
-    """
-
-    name: ClassVar[str] = "reach_search"
-    grasps: int = 3
-    checks: int = 24
-
-
 def _mean_shift(T: np.ndarray, T0: np.ndarray, P: np.ndarray) -> float:
     return float(np.linalg.norm(transform_points(T, P) - transform_points(T0, P), axis=1).mean())
