@@ -8,11 +8,13 @@ Stages (each timed in ``Correspondence.timings``):
    surface and options and then reused (``_source_side``), so it costs nothing on the second
    target of one source;
 3. ``descriptors``: 50 WKS energies + 16 HKS times (+ landmark heat kernels if given);
-4. ``operators`` / ``optimise``: the energy of :mod:`correspondence.fmap` in a 20- and a
-   30-function basis (two starts), L-BFGS-B with the analytic gradient;
+4. ``operators`` / ``optimise``: the energy of :mod:`correspondence.fmap` in a 30-function
+   basis (with ``symmetry="extrinsic"``, the default) or in a 20- and a 30-function basis
+   (otherwise), L-BFGS-B with the analytic gradient;
 5. ``symmetry``: each start's ``C`` composed with the sign patterns of the first 3 source
    eigenfunctions (source self-symmetries), each briefly refined, ranked by
-   :mod:`correspondence.symmetry`;
+   :mod:`correspondence.symmetry`; with ``symmetry="extrinsic"`` one more start, the
+   functional map of the nearest-point map (``FMOptions.extrinsic_start``);
 6. ``refine``: bijective ZoomOut of each start to 100 functions on ~1000 voxel-sampled
    vertices per side. The default was chosen by measurement on the dataset pairs:
    one-directional ZoomOut left the cable at 0.026 mean error (cross-sections twisted along
@@ -26,7 +28,9 @@ Stages (each timed in ``Correspondence.timings``):
 
 Why two starts: no single basis size suits every pair (a small basis separates two similar
 parts that a larger one swaps, and slides a small feature that the larger one pins); the
-commutativity of the refined map tells which start did better (``docs/decisions.md``).
+commutativity of the refined map tells which start did better (``docs/decisions.md``). When
+both meshes share a frame, the nearest-point start takes the small basis's place: it begins
+in the right basin where the energy's minimiser swaps two near mirror-image halves.
 """
 
 from __future__ import annotations
@@ -49,7 +53,7 @@ from correspondence.fmap import (
 )
 from correspondence.laplacian import OPERATORS, Spectrum, mesh_spectrum
 from correspondence.mesh import Mesh
-from correspondence.pointwise import fmap_to_pointwise, voxel_sample
+from correspondence.pointwise import fmap_to_pointwise, pointwise_to_fmap, voxel_sample
 from correspondence.refine import (
     REFINEMENTS,
     Refined,
@@ -90,9 +94,13 @@ class FMOptions:
 
     n_eig: int = 100
     """Eigenpairs computed per mesh (and final ZoomOut size)."""
-    k_opt: int | tuple[int, ...] = (20, 30)
+    k_opt: int | tuple[int, ...] | None = None
     """Basis size(s) in which the energy is optimised; with several, each start is refined
-    and the one with the best Laplacian commutativity is kept."""
+    and the one with the best Laplacian commutativity is kept. ``None``: ``(30,)`` when the
+    nearest-point start joins them (``extrinsic_start``), else ``(20, 30)``. Measured on the
+    dev pairs with the nearest-point start, dropping the 20-function start changed no error
+    and saved 0.08 s per pair; without it, the 20-function start separates similar parts that
+    the 30-function one swaps (``docs/decisions.md``)."""
     n_wks: int = 50
     """WKS energies."""
     n_hks: int = 16
@@ -161,6 +169,15 @@ class FMOptions:
     n_subsample: int = 1000
     """Target vertices (farthest-point sample) used inside ZoomOut iterations and for ranking
     symmetry candidates; 0 uses all of them."""
+    extrinsic_start: bool = True
+    """With ``symmetry="extrinsic"``, whose premise is that both meshes are given in one frame
+    and a deformation moves points less than a symmetry flip: one more start, the functional map
+    (``k_probe`` functions) of the map taking every target vertex to its nearest source vertex.
+    It is refined like the others and competes by Laplacian commutativity. Where the energy's
+    minimiser is a symmetric flip and no sign pattern of the first eigenfunctions undoes it (two
+    near mirror-image halves), the nearest-point map still starts in the right basin.
+    Measured on the dev pairs (``docs/decisions.md``): re-triangulated median geodesic error
+    0.0179 -> 0.0117 and max 0.0326 -> 0.0280, no pair more than 0.0003 worse."""
     agree_gap: float = 0.15
     """With ``select="refined"``: when every start's map has the same size (the symmetry probes
     grow them all to ``k_probe``) and each lies within this relative distance
@@ -209,9 +226,16 @@ class FMOptions:
             raise InvalidOptionError(f"agree_gap must be a number >= 0, got {self.agree_gap}")
 
     @property
+    def nearest_start(self) -> bool:
+        """Whether the nearest-point start is used (``extrinsic_start`` and its criterion)."""
+        return self.extrinsic_start and self.symmetry == "extrinsic"
+
+    @property
     def starts(self) -> tuple[int, ...]:
         """The basis sizes of the optimisation starts."""
         k = self.k_opt
+        if k is None:
+            return (30,) if self.nearest_start else (20, 30)
         return (int(k),) if isinstance(k, int | np.integer) else tuple(int(x) for x in k)
 
 
@@ -224,6 +248,16 @@ def laplacian_commutativity(C_ts: np.ndarray, evals_s: np.ndarray, evals_t: np.n
     k_t, k_s = C_ts.shape
     D = C_ts * evals_s[None, :k_s] - evals_t[:k_t, None] * C_ts
     return float(np.sum(D**2) / max(np.sum(C_ts**2), 1e-300))
+
+
+def _nearest_point_start(
+    source: Mesh, target: Mesh, src: Spectrum, tgt: Spectrum, k: int
+) -> np.ndarray:
+    """``C_ts (k, k)`` of the map taking each target vertex to the nearest source vertex."""
+    from scipy.spatial import cKDTree
+
+    nearest = cKDTree(source.vertices).query(target.vertices)[1]
+    return pointwise_to_fmap(nearest, src.evecs, tgt.evecs, tgt.mass, k, k)
 
 
 def _start_gap(starts: list[tuple[float, np.ndarray]]) -> float:
@@ -497,6 +531,7 @@ def match_fm(source: Mesh, target: Mesh, opts: FMOptions) -> Correspondence:
     )
     timer.lap("operators")
     starts: list[tuple[float, np.ndarray]] = []
+    labels: list[int | str] = list(opts.starts)
     for k in opts.starts:
         C = solve_fmap(
             truncate_problem(full, k, src.evals, tgt.evals), opts.weights, max_iter=opts.max_iter
@@ -508,6 +543,11 @@ def match_fm(source: Mesh, target: Mesh, opts: FMOptions) -> Correspondence:
             )
             timer.lap("symmetry")
         starts.append((laplacian_commutativity(C, src.evals, tgt.evals), C))
+    if opts.nearest_start:
+        C = _nearest_point_start(source, target, src, tgt, min(opts.k_probe, k_final))
+        starts.append((laplacian_commutativity(C, src.evals, tgt.evals), C))
+        labels.append("nearest")
+        timer.lap("symmetry")
     if len(starts) > 1:
         info["start_gap"] = _start_gap(starts)
     agree = len(starts) > 1 and info["start_gap"] < opts.agree_gap
@@ -529,7 +569,7 @@ def match_fm(source: Mesh, target: Mesh, opts: FMOptions) -> Correspondence:
         info["starts_refined"] = len(results)
         choice = int(np.argmin(info["start_scores"]))
         chosen = results[choice]
-    info["start_choice"] = opts.starts[choice]
+    info["start_choice"] = labels[choice]
     timer.lap("select")
     refined = _finish(chosen, src, tgt, opts)
     timer.lap("polish")

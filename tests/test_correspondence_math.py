@@ -18,6 +18,7 @@ from correspondence.fmap import (
     solve_fmap,
 )
 from correspondence.metrics import bijectivity, coverage, geodesic_error, region_iou
+from correspondence.pipeline import FMOptions
 from correspondence.pointwise import (
     nearest_both_ways,
     nearest_neighbors,
@@ -331,7 +332,7 @@ def test_laplacian_commutativity_is_zero_for_an_isometry_and_grows_with_mixing(
 
 def test_several_optimisation_starts_report_their_choice(bumpy: cr.Mesh) -> None:
     perm = np.random.default_rng(3).permutation(bumpy.n_vertices)
-    res = cr.match(bumpy, bumpy.permuted(perm), k_opt=(10, 20), n_eig=40)
+    res = cr.match(bumpy, bumpy.permuted(perm), k_opt=(10, 20), n_eig=40, extrinsic_start=False)
     assert res.info is not None and res.info["start_choice"] in (10, 20)
     assert len(res.info["start_scores"]) == 2
     assert np.mean(res.target_to_source == perm) > 0.9
@@ -343,13 +344,31 @@ def test_several_optimisation_starts_report_their_choice(bumpy: cr.Mesh) -> None
         cr.match(bumpy, bumpy, k_opt=())
 
 
+def test_nearest_point_start_joins_the_starts_when_both_meshes_share_a_frame(
+    bumpy: cr.Mesh,
+) -> None:
+    assert FMOptions().starts == (30,) and FMOptions().nearest_start
+    assert FMOptions(symmetry="off").starts == (20, 30)
+    assert FMOptions(extrinsic_start=False).starts == (20, 30)
+    assert FMOptions(k_opt=(10, 20)).starts == (10, 20)
+    perm = np.random.default_rng(7).permutation(bumpy.n_vertices)
+    target = bumpy.permuted(perm)
+    res = cr.match(bumpy, target, n_eig=40, agree_gap=0.0)
+    assert res.info["start_choice"] in (30, "nearest")
+    assert len(res.info["start_scores"]) == res.info["starts_refined"] == 2
+    assert np.array_equal(res.target_to_source, perm)
+    off = cr.match(bumpy, target, n_eig=40, symmetry="off")
+    assert off.info["start_choice"] in (20, 30) and len(off.info["start_scores"]) == 2
+
+
 def test_starts_that_agree_after_the_probes_are_refined_once(bumpy: cr.Mesh) -> None:
     # A shuffled copy: both starts' probed maps are the identity up to rounding, so the
     # default refines one of them; with agree_gap=0 both are refined, to the same result.
     perm = np.random.default_rng(5).permutation(bumpy.n_vertices)
     target = bumpy.permuted(perm)
-    once = cr.match(bumpy, target, k_opt=(10, 20), n_eig=40, symmetry="extrinsic")
-    both = cr.match(bumpy, target, k_opt=(10, 20), n_eig=40, symmetry="extrinsic", agree_gap=0.0)
+    kw = dict(k_opt=(10, 20), n_eig=40, symmetry="extrinsic", extrinsic_start=False)
+    once = cr.match(bumpy, target, **kw)
+    both = cr.match(bumpy, target, **kw, agree_gap=0.0)
     assert once.info["start_gap"] == both.info["start_gap"] < 0.15
     assert (once.info["starts_refined"], both.info["starts_refined"]) == (1, 2)
     assert np.array_equal(once.target_to_source, perm)
