@@ -9,12 +9,13 @@ Stages (each timed in ``Correspondence.timings``):
    target of one source;
 3. ``descriptors``: 50 WKS energies + 16 HKS times (+ landmark heat kernels if given);
 4. ``operators`` / ``optimise``: the energy of :mod:`correspondence.fmap` in a 30-function
-   basis (with ``symmetry="extrinsic"``, the default) or in a 20- and a 30-function basis
-   (otherwise), L-BFGS-B with the analytic gradient;
+   basis beside a nearest-point start (below), else in a 20- and a 30-function basis,
+   L-BFGS-B with the analytic gradient;
 5. ``symmetry``: each start's ``C`` composed with the sign patterns of the first 3 source
    eigenfunctions (source self-symmetries), each briefly refined, ranked by
-   :mod:`correspondence.symmetry`; with ``symmetry="extrinsic"`` one more start, the
-   functional map of the nearest-point map (``FMOptions.extrinsic_start``);
+   :mod:`correspondence.symmetry`; with ``symmetry="extrinsic"`` (or
+   ``extrinsic_start="registered"``) one more start, the functional map of the nearest-point
+   map (``FMOptions.extrinsic_start``);
 6. ``refine``: bijective ZoomOut of each start to 100 functions on ~1000 voxel-sampled
    vertices per side. The default was chosen by measurement on the dataset pairs:
    one-directional ZoomOut left the cable at 0.026 mean error (cross-sections twisted along
@@ -51,6 +52,7 @@ from correspondence.fmap import (
     solve_fmap,
     truncate_problem,
 )
+from correspondence.global_registration import global_alignment
 from correspondence.laplacian import OPERATORS, Spectrum, mesh_spectrum
 from correspondence.mesh import Mesh
 from correspondence.pointwise import fmap_to_pointwise, pointwise_to_fmap, voxel_sample
@@ -72,7 +74,13 @@ from correspondence.symmetry import (
     sign_flip_candidates,
 )
 
-__all__ = ["MIN_MAX_ITER", "FMOptions", "laplacian_commutativity", "match_fm"]
+__all__ = [
+    "EXTRINSIC_STARTS",
+    "MIN_MAX_ITER",
+    "FMOptions",
+    "laplacian_commutativity",
+    "match_fm",
+]
 
 #: Smallest accepted ``FMOptions.max_iter``. The energy is minimised from the map of constant
 #: functions (``C[0, 0] = 1``, the rest 0), a saddle of the area term, so ``C`` grows slowly and
@@ -83,6 +91,9 @@ __all__ = ["MIN_MAX_ITER", "FMOptions", "laplacian_commutativity", "match_fm"]
 #: all were exact but the cable (0.33 at 50, 0.003 at 100). The optimisation is ~10 % of a
 #: match's time, so a low cap saves little.
 MIN_MAX_ITER = 50
+
+#: Valid values of ``FMOptions.extrinsic_start``.
+EXTRINSIC_STARTS = ("auto", "given", "registered", "off")
 
 #: Valid values of ``FMOptions.select``.
 SELECTIONS = ("probe", "refined")
@@ -96,7 +107,7 @@ class FMOptions:
     """Eigenpairs computed per mesh (and final ZoomOut size)."""
     k_opt: int | tuple[int, ...] | None = None
     """Basis size(s) in which the energy is optimised; with several, each start is refined
-    and the one with the best Laplacian commutativity is kept. ``None``: ``(30,)`` when the
+    and the one with the best Laplacian commutativity is kept. ``None``: ``(30,)`` when a
     nearest-point start joins them (``extrinsic_start``), else ``(20, 30)``. Measured on the
     dev pairs with the nearest-point start, dropping the 20-function start changed no error
     and saved 0.08 s per pair; without it, the 20-function start separates similar parts that
@@ -169,15 +180,25 @@ class FMOptions:
     n_subsample: int = 1000
     """Target vertices (farthest-point sample) used inside ZoomOut iterations and for ranking
     symmetry candidates; 0 uses all of them."""
-    extrinsic_start: bool = True
-    """With ``symmetry="extrinsic"``, whose premise is that both meshes are given in one frame
-    and a deformation moves points less than a symmetry flip: one more start, the functional map
-    (``k_probe`` functions) of the map taking every target vertex to its nearest source vertex.
-    It is refined like the others and competes by Laplacian commutativity. Where the energy's
-    minimiser is a symmetric flip and no sign pattern of the first eigenfunctions undoes it (two
-    near mirror-image halves), the nearest-point map still starts in the right basin.
-    Measured on the dev pairs (``docs/decisions.md``): re-triangulated median geodesic error
-    0.0179 -> 0.0117 and max 0.0326 -> 0.0280, no pair more than 0.0003 worse."""
+    extrinsic_start: str = "auto"
+    """One more start from the shapes' placement, one of :data:`EXTRINSIC_STARTS`: the
+    functional map (``k_probe`` functions) of the map taking every target vertex to its nearest
+    source vertex. It is refined like the others and competes by Laplacian commutativity. Where
+    the energy's minimiser is a symmetric flip that no sign pattern of the first
+    eigenfunctions undoes (two near mirror-image halves, a cord end for end), the nearest-point
+    map still starts in the right basin.
+
+    * ``"given"``: both meshes are given in one frame and a deformation moves points less than
+      a symmetry flip (the premise of ``symmetry="extrinsic"``).
+    * ``"registered"``: the meshes lie at unknown relative poses (two placements on a table);
+      the source is first aligned onto the target rigidly
+      (:func:`~correspondence.global_registration.global_alignment`, FPFH + RANSAC + ICP,
+      seed 0).
+    * ``"auto"``: ``"given"`` with ``symmetry="extrinsic"``, else ``"off"``.
+
+    Measured (``docs/decisions.md``): ``"given"`` on the dev pairs, re-triangulated median
+    geodesic error 0.0179 -> 0.0117 and max 0.0326 -> 0.0280; ``"registered"`` in the grasp
+    pipeline's dev split, region matches more than 20 mm off 12 -> 5 of 48."""
     agree_gap: float = 0.15
     """With ``select="refined"``: when every start's map has the same size (the symmetry probes
     grow them all to ``k_probe``) and each lies within this relative distance
@@ -222,20 +243,27 @@ class FMOptions:
             )
         if self.n_wks < 1:
             raise InvalidOptionError(f"n_wks must be >= 1, got {self.n_wks}")
+        if self.extrinsic_start not in EXTRINSIC_STARTS:
+            raise InvalidOptionError(
+                f"extrinsic_start {self.extrinsic_start!r} unknown; valid: "
+                f"{', '.join(EXTRINSIC_STARTS)}"
+            )
         if not np.isfinite(self.agree_gap) or self.agree_gap < 0:
             raise InvalidOptionError(f"agree_gap must be a number >= 0, got {self.agree_gap}")
 
     @property
-    def nearest_start(self) -> bool:
-        """Whether the nearest-point start is used (``extrinsic_start`` and its criterion)."""
-        return self.extrinsic_start and self.symmetry == "extrinsic"
+    def nearest_start(self) -> str:
+        """The nearest-point start in use: ``"given"``, ``"registered"`` or ``"off"``."""
+        if self.extrinsic_start == "auto":
+            return "given" if self.symmetry == "extrinsic" else "off"
+        return self.extrinsic_start
 
     @property
     def starts(self) -> tuple[int, ...]:
         """The basis sizes of the optimisation starts."""
         k = self.k_opt
         if k is None:
-            return (30,) if self.nearest_start else (20, 30)
+            return (30,) if self.nearest_start != "off" else (20, 30)
         return (int(k),) if isinstance(k, int | np.integer) else tuple(int(x) for x in k)
 
 
@@ -251,12 +279,22 @@ def laplacian_commutativity(C_ts: np.ndarray, evals_s: np.ndarray, evals_t: np.n
 
 
 def _nearest_point_start(
-    source: Mesh, target: Mesh, src: Spectrum, tgt: Spectrum, k: int
+    source: Mesh, target: Mesh, src: Spectrum, tgt: Spectrum, k: int, frame: str
 ) -> np.ndarray:
-    """``C_ts (k, k)`` of the map taking each target vertex to the nearest source vertex."""
+    """``C_ts (k, k)`` of the map taking each target vertex to the nearest source vertex, the
+    source as given (``frame="given"``) or rigidly aligned onto the target (``"registered"``)."""
     from scipy.spatial import cKDTree
 
-    nearest = cKDTree(source.vertices).query(target.vertices)[1]
+    points = source.vertices
+    if frame == "registered":
+        fit = global_alignment(
+            source.vertices,
+            target.vertices,
+            source_normals=source.vertex_normals,
+            target_normals=target.vertex_normals,
+        )
+        points = points @ fit.T_target_source[:3, :3].T + fit.T_target_source[:3, 3]
+    nearest = cKDTree(points).query(target.vertices)[1]
     return pointwise_to_fmap(nearest, src.evecs, tgt.evecs, tgt.mass, k, k)
 
 
@@ -543,8 +581,10 @@ def match_fm(source: Mesh, target: Mesh, opts: FMOptions) -> Correspondence:
             )
             timer.lap("symmetry")
         starts.append((laplacian_commutativity(C, src.evals, tgt.evals), C))
-    if opts.nearest_start:
-        C = _nearest_point_start(source, target, src, tgt, min(opts.k_probe, k_final))
+    if opts.nearest_start != "off":
+        C = _nearest_point_start(
+            source, target, src, tgt, min(opts.k_probe, k_final), opts.nearest_start
+        )
         starts.append((laplacian_commutativity(C, src.evals, tgt.evals), C))
         labels.append("nearest")
         timer.lap("symmetry")

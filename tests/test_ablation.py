@@ -29,18 +29,30 @@ def test_variants_cover_every_switch_and_stage_once():
 
 def test_fm_switches_become_match_options_in_order():
     p = make_policy("fm-orientation-table_heights-surface_refine", seed=0)
-    assert p.match_options == {"upright": 0.0, "orientation": "none", "symmetry": "off"}
+    assert p.match_options == {
+        "upright": 0.0, "orientation": "none", "symmetry": "off", "extrinsic_start": "registered"
+    }  # fmt: skip
     assert p.transfer.disable == ("surface_refine",)
     assert make_policy("fm-bijective").match_options["refine"] == "zoomout"
     assert make_policy("fm-orientation").match_options["orientation"] == "none"
     # The policy's table cue is a switch; the symmetry candidates are not ranked.
-    assert make_policy("fm").match_options == {"upright": 5.0, "symmetry": "off"}
-    assert make_policy("fm-table_heights").match_options == {"upright": 0.0, "symmetry": "off"}
+    reg = {"extrinsic_start": "registered"}
+    assert make_policy("fm").match_options == {"upright": 5.0, "symmetry": "off", **reg}
+    assert make_policy("fm-table_heights").match_options == {
+        "upright": 0.0, "symmetry": "off", **reg
+    }  # fmt: skip
+    assert make_policy("fm-registered_start").match_options["extrinsic_start"] == "off"
     with pytest.raises(InvalidParameterError, match="symmetry_probe"):
         make_policy("fm-symmetry_probe")
     # A caller's options win over the policy's defaults.
-    assert make_policy("fm", upright=2.0).match_options == {"upright": 2.0, "symmetry": "off"}
-    assert make_policy("fm", symmetry="yaw").match_options == {"upright": 5.0, "symmetry": "yaw"}
+    assert make_policy("fm", upright=2.0).match_options == {
+        "upright": 2.0,
+        "symmetry": "off",
+        **reg,
+    }
+    assert make_policy("fm", symmetry="yaw").match_options == {
+        "upright": 5.0, "symmetry": "yaw", **reg
+    }  # fmt: skip
 
 
 def _row(policy, tests, error):

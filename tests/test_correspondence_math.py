@@ -332,7 +332,7 @@ def test_laplacian_commutativity_is_zero_for_an_isometry_and_grows_with_mixing(
 
 def test_several_optimisation_starts_report_their_choice(bumpy: cr.Mesh) -> None:
     perm = np.random.default_rng(3).permutation(bumpy.n_vertices)
-    res = cr.match(bumpy, bumpy.permuted(perm), k_opt=(10, 20), n_eig=40, extrinsic_start=False)
+    res = cr.match(bumpy, bumpy.permuted(perm), k_opt=(10, 20), n_eig=40, extrinsic_start="off")
     assert res.info is not None and res.info["start_choice"] in (10, 20)
     assert len(res.info["start_scores"]) == 2
     assert np.mean(res.target_to_source == perm) > 0.9
@@ -347,9 +347,12 @@ def test_several_optimisation_starts_report_their_choice(bumpy: cr.Mesh) -> None
 def test_nearest_point_start_joins_the_starts_when_both_meshes_share_a_frame(
     bumpy: cr.Mesh,
 ) -> None:
-    assert FMOptions().starts == (30,) and FMOptions().nearest_start
+    assert FMOptions().starts == (30,) and FMOptions().nearest_start == "given"
     assert FMOptions(symmetry="off").starts == (20, 30)
-    assert FMOptions(extrinsic_start=False).starts == (20, 30)
+    assert FMOptions(symmetry="off", extrinsic_start="registered").starts == (30,)
+    with pytest.raises(cr.InvalidOptionError, match="extrinsic_start"):
+        FMOptions(extrinsic_start=True)
+    assert FMOptions(extrinsic_start="off").starts == (20, 30)
     assert FMOptions(k_opt=(10, 20)).starts == (10, 20)
     perm = np.random.default_rng(7).permutation(bumpy.n_vertices)
     target = bumpy.permuted(perm)
@@ -361,12 +364,32 @@ def test_nearest_point_start_joins_the_starts_when_both_meshes_share_a_frame(
     assert off.info["start_choice"] in (20, 30) and len(off.info["start_scores"]) == 2
 
 
+def test_registered_nearest_point_start_sees_through_a_rigid_move(bumpy: cr.Mesh) -> None:
+    from correspondence.laplacian import mesh_spectrum
+    from correspondence.pipeline import _nearest_point_start
+
+    perm = np.random.default_rng(8).permutation(bumpy.n_vertices)
+    turn = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    moved = bumpy.permuted(perm).copy_with(bumpy.permuted(perm).vertices @ turn.T + [0.3, 0, 0])
+    spec_s, spec_t = mesh_spectrum(bumpy, 30), mesh_spectrum(moved, 30)
+    exact = pointwise_to_fmap(perm, spec_s.evecs, spec_t.evecs, spec_t.mass, 20, 20)
+
+    def gap(frame: str) -> float:
+        C = _nearest_point_start(bumpy, moved, spec_s, spec_t, 20, frame)
+        return float(np.linalg.norm(C - exact) / np.linalg.norm(exact))
+
+    assert gap("registered") < 0.05 < 0.5 < gap("given")
+    res = cr.match(bumpy, moved, n_eig=40, symmetry="off", extrinsic_start="registered")
+    assert res.info["start_scores"] and len(res.info["start_scores"]) == 2
+    assert np.mean(res.target_to_source == perm) > 0.99
+
+
 def test_starts_that_agree_after_the_probes_are_refined_once(bumpy: cr.Mesh) -> None:
     # A shuffled copy: both starts' probed maps are the identity up to rounding, so the
     # default refines one of them; with agree_gap=0 both are refined, to the same result.
     perm = np.random.default_rng(5).permutation(bumpy.n_vertices)
     target = bumpy.permuted(perm)
-    kw = dict(k_opt=(10, 20), n_eig=40, symmetry="extrinsic", extrinsic_start=False)
+    kw = dict(k_opt=(10, 20), n_eig=40, symmetry="extrinsic", extrinsic_start="off")
     once = cr.match(bumpy, target, **kw)
     both = cr.match(bumpy, target, **kw, agree_gap=0.0)
     assert once.info["start_gap"] == both.info["start_gap"] < 0.15

@@ -233,22 +233,31 @@ class FunctionalMapPolicy(_MatchPolicy):
       default until the ablation of 2026-12-25 left it out to 3 more checks on test and 18 on
       validation (flips 15 -> 14 and 15 -> 13) and 1 more on dev; over four ablation runs it
       cost 21 checks (``docs/decisions.md``). The library keeps the option.
+    * ``extrinsic_start="registered"``: one more start, the map of each target vertex to the
+      nearest source vertex after a rigid alignment of the source onto the target (FPFH +
+      RANSAC + ICP), beside the 30-function start (``correspondence.FMOptions``). The two
+      placements differ, but a rigid fit of a deformed object still lands each part near
+      itself, where the intrinsic energy may swap a pliers' halves or turn a cord end for end.
+      Chosen on the dev split (48 targets, planning only): region matches more than 20 mm off
+      12 -> 5, median error 6.5 -> 5.7 mm, +0.17 s per match.
     """
 
     name = "fm"
     method = "fm"
     default_options: ClassVar[Mapping[str, Any]] = MappingProxyType(
-        {"upright": 5.0, "symmetry": "off"}
+        {"upright": 5.0, "symmetry": "off", "extrinsic_start": "registered"}
     )
     #: The symmetry cues and refinement of the map, each switchable for the ablation:
     #: ``orientation`` the orientation-preserving term of Ren et al., ``table_heights`` the
     #: heights above the table among the descriptors, ``bijective`` the map's consistency with
-    #: its inverse in the refinement (plain ZoomOut instead).
+    #: its inverse in the refinement (plain ZoomOut instead), ``registered_start`` the
+    #: nearest-point start after a rigid alignment (the 20- and 30-function starts instead).
     switches: ClassVar[Mapping[str, Mapping[str, Any]]] = MappingProxyType(
         {
             "orientation": MappingProxyType({"orientation": "none"}),
             "table_heights": MappingProxyType({"upright": 0.0}),
             "bijective": MappingProxyType({"refine": "zoomout"}),
+            "registered_start": MappingProxyType({"extrinsic_start": "off"}),
         }
     )
 
