@@ -132,7 +132,7 @@ def _cases(tmp: Path) -> dict[str, tuple[list[str], str, Path | None]]:
         ),
         "ablate unknown stage": (
             ["ablate", "--stages", "ringvote", "--out", str(fresh("a1"))],
-            "unknown transfer stage 'ringvote'; valid: symmetry_turn",
+            "unknown transfer stage 'ringvote'; valid: slender_roll",
             fresh("a1"),
         ),
         "ablate --seed": (

@@ -140,7 +140,7 @@ def test_cli_rejects_an_unknown_stage_before_any_trial(tmp_path):
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("fmgrasp: error: unknown transfer stage 'nope'")
-    assert "valid: symmetry_turn, surface_refine" in lines[0]
+    assert "valid: slender_roll, symmetry_turn" in lines[0]
     assert not (tmp_path / "trials.csv").exists()
 
 

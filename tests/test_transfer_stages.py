@@ -34,7 +34,7 @@ def pipe_full(pipe_task):
 
 
 def test_unknown_stage_names_are_refused_with_the_valid_ones():
-    with pytest.raises(InvalidParameterError, match="valid: symmetry_turn, surface_refine"):
+    with pytest.raises(InvalidParameterError, match="valid: slender_roll, symmetry_turn"):
         TransferParams(disable=("ring_votes",))
     assert TransferParams(disable="replan").disable == ("replan",)
 

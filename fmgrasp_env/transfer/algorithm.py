@@ -27,6 +27,7 @@ import numpy as np
 
 from fmgrasp_env.caching import LRUCache, default_source_cache
 from fmgrasp_env.errors import EmptyRegionError, UnreachableGraspError
+from fmgrasp_env.frames import transform_points
 from fmgrasp_env.grasping.contacts import finger_contacts
 from fmgrasp_env.transfer.context import TransferContext
 from fmgrasp_env.transfer.params import TransferParams
@@ -125,6 +126,14 @@ def transfer_grasp(
     return _walk(ctx, best, info, reachable)
 
 
+def _contacts_map(ctx: TransferContext, T: np.ndarray) -> np.ndarray:
+    """The map with the region's matches read off the fit (``contacts_from_fit``)."""
+    s2t = np.array(ctx.source_to_target, copy=True)
+    if ctx.params.enabled("contacts_from_fit"):
+        s2t[ctx.region_ids] = ctx.target_tree.query(transform_points(T, ctx.region_points))[1]
+    return s2t
+
+
 def _first_reachable(T: np.ndarray, grasps: np.ndarray, reachable: Reachable) -> int:
     """Index of the first of ``grasps (n, 4, 4)`` whose transfer ``T g`` passes IK, or -1."""
     for i, g in enumerate(grasps):
@@ -159,9 +168,10 @@ def _walk(
             f"none of the first {n} transferred grasps of {model.region_name or 'the region'} "
             f"passes the IK check{retried}"
         )
+    s2t = _contacts_map(ctx, T)
     g_Y = T @ grasps.T_world_tool[chosen]
     opening = float(grasps.opening[chosen])
-    p_Y = matched_contacts(model, chosen, tv, ctx.source_to_target)
+    p_Y = matched_contacts(model, chosen, tv, s2t)
     info.update(grasp_index=chosen, grasps_tried=tried)
     if not params.enabled("replan"):
         c, _ = finger_contacts(tv, tf, g_Y, opening)

@@ -10,6 +10,7 @@ from typing import Any
 from fmgrasp_env.errors import InvalidParameterError
 from fmgrasp_env.transfer.replan import ReplanParams
 from fmgrasp_env.transfer.stages import (
+    SlenderRoll,
     SurfaceRefine,
     SymmetryTurn,
     UprightRetry,
@@ -19,13 +20,15 @@ __all__ = ["STAGES", "RobustFitParams", "TransferParams"]
 
 #: The stages that can be left out, in the order the transfer runs them.
 STAGES = (
+    "slender_roll",
     "symmetry_turn",
     "surface_refine",
     "upright_retry",
+    "contacts_from_fit",
     "replan",
 )
 
-_FIT_STAGES = ("symmetry_turn", "surface_refine")
+_FIT_STAGES = ("slender_roll", "symmetry_turn", "surface_refine")
 
 
 @dataclass(frozen=True)
@@ -46,11 +49,13 @@ class TransferParams:
     """Parameters of :func:`~fmgrasp_env.transfer.algorithm.transfer_grasp`.
 
     Each stage is a field holding its own frozen parameters; ``disable`` leaves stages out by
-    name (see :data:`STAGES`). ``replan`` is the paper's local re-planning (eq. 2).
+    name (see :data:`STAGES`). ``contacts_from_fit`` reads the region's matches, and so the
+    contacts the re-planning aims at, off the final fit rather than off the map; ``replan`` is
+    the paper's local re-planning (eq. 2).
 
     Attributes:
         fit: the robust fit.
-        symmetry_turn, surface_refine: fit stages, in this order.
+        slender_roll, symmetry_turn, surface_refine: fit stages, in this order.
         upright_retry: the yaw-only refit tried when no transferred grasp passes the IK check.
         replan: the local re-planning's weights and search; its seed is the transfer's.
         ring_width: the ring of source vertices around the region that symmetry_turn
@@ -60,6 +65,7 @@ class TransferParams:
     """
 
     fit: RobustFitParams = field(default_factory=RobustFitParams)
+    slender_roll: SlenderRoll = field(default_factory=SlenderRoll)
     symmetry_turn: SymmetryTurn = field(default_factory=SymmetryTurn)
     surface_refine: SurfaceRefine = field(default_factory=SurfaceRefine)
     upright_retry: UprightRetry = field(default_factory=UprightRetry)

@@ -4,8 +4,8 @@ A *fit stage* takes the region's current :class:`RegionFit` and returns a new on
 diagnostics added to ``info`` (each named once; they reach ``Grasp.info`` and ``trials.csv``
 unchanged). Every stage can be left out by name (``TransferParams(disable=("replan",))``);
 ``docs/decisions.md`` records why each exists, what it was measured to do, and the ablations
-that removed four grasp stages (``off_region_contacts``, ``clear_opening``, ``replan_rescue``,
-``contacts_from_fit``) and three fit stages (``refine_guard``, ``ring_vote``, ``slender_roll``).
+that removed three grasp stages (``off_region_contacts``, ``clear_opening``, ``replan_rescue``)
+and two fit stages (``refine_guard``, ``ring_vote``).
 
 World frame, metres, radians (``docs/conventions.md``).
 """
@@ -23,14 +23,19 @@ from fmgrasp_env.caching import array_digest
 from fmgrasp_env.frames import transform_points
 from fmgrasp_env.transfer.context import TransferContext
 from fmgrasp_env.transfer.rigid import (
+    SLENDER_RATIO,
     RigidFit,
     fit_weights,
+    long_axis,
+    refit_statistics,
+    roll_from_prior,
     yaw_fit,
 )
 from fmgrasp_env.transfer.surface import refine_region_fit, region_symmetries
 
 __all__ = [
     "RegionFit",
+    "SlenderRoll",
     "SurfaceRefine",
     "SymmetryTurn",
     "UprightRetry",
@@ -48,6 +53,7 @@ class RegionFit:
         matches: ``(k, 3)`` the points later stages fit the region against (the map's matches,
             or the fit's own image once a stage has overruled them).
         seed: the RANSAC seed this fit started from.
+        fixed_axis: ``(3,)`` source-frame long axis whose roll a prior fixed (None: free).
         info: diagnostics the stages wrote.
     """
 
@@ -55,6 +61,7 @@ class RegionFit:
     fit: RigidFit
     matches: np.ndarray
     seed: int = 0
+    fixed_axis: np.ndarray | None = None
     info: dict[str, Any] = field(default_factory=dict)
 
     def replace(self, **changes: Any) -> RegionFit:
@@ -80,6 +87,33 @@ def context_choice(
     ]
     k = int(np.argmin(scores))
     return k if scores[k] < margin * scores[0] else 0
+
+
+@dataclass(frozen=True)
+class SlenderRoll:
+    """A slender region takes its roll about its long axis from the whole object's yaw.
+
+    Matches that scatter by about a slender region's own diameter leave its roll to chance.
+    Both shapes rest on the table, so the whole object's turn about the table normal
+    (:attr:`TransferContext.table_prior`) supplies it; the fitted long axis is kept. Applies
+    when the region is slender (:func:`~fmgrasp_env.transfer.rigid.long_axis`); later stages
+    keep the roll (``RegionFit.fixed_axis``).
+
+    Attributes:
+        slender: slenderness ratio of :func:`~fmgrasp_env.transfer.rigid.long_axis`.
+    """
+
+    name: ClassVar[str] = "slender_roll"
+    slender: float = SLENDER_RATIO
+
+    def __call__(self, fit: RegionFit, ctx: TransferContext) -> RegionFit:
+        P, Q = ctx.region_points, ctx.region_matches
+        axis = long_axis(P, self.slender)
+        if axis is None:
+            return fit
+        threshold = fit.fit.threshold
+        T = roll_from_prior(fit.T, P, Q, threshold, ctx.table_prior, self.slender)
+        return fit.replace(T=T, fit=refit_statistics(T, P, Q, threshold), fixed_axis=axis)
 
 
 @dataclass(frozen=True)
@@ -130,6 +164,8 @@ class SymmetryTurn:
         return ctx.cache.get("symmetries", key, compute)
 
     def __call__(self, fit: RegionFit, ctx: TransferContext) -> RegionFit:
+        if fit.fixed_axis is not None:
+            return fit.with_info(region_symmetry=-1)
         syms = self.self_maps(ctx, fit.seed)
         if not syms:
             return fit.with_info(region_symmetry=-1)
@@ -150,7 +186,8 @@ class SurfaceRefine:
 
     Degeneracy-aware point-to-plane ICP (:func:`~fmgrasp_env.transfer.surface.refine_region_fit`):
     the surface settles the pose where its shape pins it, and the matches keep their say along
-    the directions it does not (a straight handle slides along itself). Diagnostic ``region_refine_shift``: mean displacement of the region's points, m.
+    the directions it does not (a straight handle slides along itself). A roll a prior fixed is
+    kept. Diagnostic ``region_refine_shift``: mean displacement of the region's points, m.
 
     Attributes:
         max_distance: pairs further apart are not used, m.
@@ -179,6 +216,7 @@ class SurfaceRefine:
             min_normal_agreement=self.min_normal_agreement,
             degenerate=self.degenerate,
             iterations=self.iterations,
+            fixed_axis=fit.fixed_axis,
         )
         return fit.replace(T=T).with_info(region_refine_shift=_mean_shift(T, fit.T, P))
 
