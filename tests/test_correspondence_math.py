@@ -336,7 +336,7 @@ def test_several_optimisation_starts_report_their_choice(bumpy: cr.Mesh) -> None
     assert res.info is not None and res.info["start_choice"] in (10, 20)
     assert len(res.info["start_scores"]) == 2
     assert np.mean(res.target_to_source == perm) > 0.9
-    one = cr.match(bumpy, bumpy.permuted(perm), k_opt=20, n_eig=40)
+    one = cr.match(bumpy, bumpy.permuted(perm), k_opt=20, n_eig=40, extrinsic_start="off")
     assert one.info is not None and one.info["start_choice"] == 20
     with pytest.raises(cr.InvalidOptionError, match="k_opt"):
         cr.match(bumpy, bumpy, k_opt=(1, 20))
