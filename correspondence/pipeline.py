@@ -15,7 +15,7 @@ Stages (each timed in ``Correspondence.timings``):
    eigenfunctions (source self-symmetries), each briefly refined, ranked by
    :mod:`correspondence.symmetry`; with ``symmetry="extrinsic"`` (or
    ``extrinsic_start="registered"``) one more start, the functional map of the nearest-point
-   map (``FMOptions.extrinsic_start``);
+   map (``FMOptions.extrinsic_start``), timed as ``nearest_start`` (with its rigid fit);
 6. ``refine``: bijective ZoomOut of each start to 100 functions on ~1000 voxel-sampled
    vertices per side. The default was chosen by measurement on the dataset pairs:
    one-directional ZoomOut left the cable at 0.026 mean error (cross-sections twisted along
@@ -587,7 +587,7 @@ def match_fm(source: Mesh, target: Mesh, opts: FMOptions) -> Correspondence:
         )
         starts.append((laplacian_commutativity(C, src.evals, tgt.evals), C))
         labels.append("nearest")
-        timer.lap("symmetry")
+        timer.lap("nearest_start")
     if len(starts) > 1:
         info["start_gap"] = _start_gap(starts)
     agree = len(starts) > 1 and info["start_gap"] < opts.agree_gap
