@@ -370,7 +370,8 @@ def test_registered_nearest_point_start_sees_through_a_rigid_move(bumpy: cr.Mesh
 
     perm = np.random.default_rng(8).permutation(bumpy.n_vertices)
     turn = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
-    moved = bumpy.permuted(perm).copy_with(bumpy.permuted(perm).vertices @ turn.T + [0.3, 0, 0])
+    shuffled = bumpy.permuted(perm)
+    moved = shuffled.copy_with(shuffled.vertices @ turn.T + [0.3, 0, 0])
     spec_s, spec_t = mesh_spectrum(bumpy, 30), mesh_spectrum(moved, 30)
     exact = pointwise_to_fmap(perm, spec_s.evecs, spec_t.evecs, spec_t.mass, 20, 20)
 
@@ -380,7 +381,7 @@ def test_registered_nearest_point_start_sees_through_a_rigid_move(bumpy: cr.Mesh
 
     assert gap("registered") < 0.05 < 0.5 < gap("given")
     res = cr.match(bumpy, moved, n_eig=40, symmetry="off", extrinsic_start="registered")
-    assert res.info["start_scores"] and len(res.info["start_scores"]) == 2
+    assert len(res.info["start_scores"]) == 2
     assert np.mean(res.target_to_source == perm) > 0.99
 
 
