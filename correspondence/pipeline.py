@@ -24,7 +24,8 @@ Stages (each timed in ``Correspondence.timings``):
    Laplacians (:func:`laplacian_commutativity`); when the probed starts already agree
    (``FMOptions.agree_gap``) only the best-commuting one was refined;
 8. ``polish``: ``n_full`` bijective iterations on every vertex of both shapes for the chosen
-   start, whose last matches are the returned maps in both directions (each iteration's two
+   start, the first cutting its map to 70 functions (``polish_from``), the last back at 100;
+   its last matches are the returned maps in both directions (each iteration's two
    directions share one matrix product, :func:`~correspondence.pointwise.nearest_both_ways`).
 
 Why two starts: no single basis size suits every pair (a small basis separates two similar
@@ -174,9 +175,18 @@ class FMOptions:
     samples only (a third of its nearest-neighbour work); measured on the dataset pairs it also
     lowered the worst shuffled error 0.044 → 0.009 (``docs/decisions.md``)."""
     n_full: int = 2
-    """Bijective ZoomOut iterations at ``n_eig`` functions on every vertex of both shapes, run on
-    the chosen start only (the maps can then become exact on a re-ordered copy); 0 keeps the
-    subsampled map's nearest neighbours."""
+    """Bijective ZoomOut iterations on every vertex of both shapes, run on the chosen start only
+    (the maps can then become exact on a re-ordered copy). The first cuts the chosen map to
+    ``polish_from`` of ``n_eig`` functions, the others grow it back to ``n_eig`` in equal steps
+    (70 then 100 by default); 0 keeps the subsampled map's nearest neighbours."""
+    polish_from: float = 0.7
+    """Fraction of ``n_eig`` to which the polish first cuts the chosen map (1 keeps every
+    iteration at ``n_eig``). The subsampled growth leaves the quantisation of its ~1000 samples
+    in the highest coefficients; cut away, the fits on every vertex rebuild them from the whole
+    surface. Measured on the dev pairs (presentation seeds 11 and 12, ``docs/decisions.md``):
+    all-pairs median error 0.0089 → 0.0080 and 0.0080 → 0.0070, polish 0.089 → 0.080 s and
+    0.092 → 0.085 s per pair (the first search runs in 70 functions); cutting to 60 left the
+    cable's cross-sections twisted (0.03 on every cable pair)."""
     n_subsample: int = 1000
     """Target vertices (farthest-point sample) used inside ZoomOut iterations and for ranking
     symmetry candidates; 0 uses all of them."""
@@ -248,6 +258,12 @@ class FMOptions:
                 f"extrinsic_start {self.extrinsic_start!r} unknown; valid: "
                 f"{', '.join(EXTRINSIC_STARTS)}"
             )
+        if not (0.0 < self.polish_from <= 1.0):
+            raise InvalidOptionError(f"polish_from must lie in (0, 1], got {self.polish_from}")
+        if isinstance(self.n_full, bool) or not isinstance(self.n_full, int | np.integer):
+            raise InvalidOptionError(f"n_full must be an integer, got {self.n_full!r}")
+        if self.n_full < 0:
+            raise InvalidOptionError(f"n_full must be >= 0, got {self.n_full}")
         if not np.isfinite(self.agree_gap) or self.agree_gap < 0:
             raise InvalidOptionError(f"agree_gap must be a number >= 0, got {self.agree_gap}")
 
@@ -431,11 +447,12 @@ def _refine(
 
 
 def _finish(
-    refined: Refined | np.ndarray, src: Spectrum, tgt: Spectrum, opts: FMOptions
+    refined: Refined | np.ndarray, src: Spectrum, tgt: Spectrum, opts: FMOptions, k_final: int
 ) -> Refined:
     if isinstance(refined, Refined):
         return refined
-    return polish_bijective(refined, src, tgt, n_iter=opts.n_full)
+    k_from = max(2, min(refined.shape[1], round(opts.polish_from * k_final)))
+    return polish_bijective(refined, src, tgt, n_iter=opts.n_full, k_from=k_from, k_final=k_final)
 
 
 def _map_of(refined: Refined | np.ndarray) -> np.ndarray:
@@ -611,7 +628,7 @@ def match_fm(source: Mesh, target: Mesh, opts: FMOptions) -> Correspondence:
         chosen = results[choice]
     info["start_choice"] = labels[choice]
     timer.lap("select")
-    refined = _finish(chosen, src, tgt, opts)
+    refined = _finish(chosen, src, tgt, opts, k_final)
     timer.lap("polish")
     s2t = refined.source_to_target
     if s2t is None:

@@ -25,6 +25,7 @@ __all__ = [
     "Refined",
     "grow_bijective",
     "polish_bijective",
+    "polish_sizes",
     "spectral_icp",
     "zoomout",
 ]
@@ -241,20 +242,41 @@ def grow_bijective(
     return C
 
 
+def polish_sizes(k_from: int, k_final: int, n_iter: int) -> list[int]:
+    """Basis sizes of :func:`polish_bijective`'s iterations: ``n_iter`` equal steps from
+    ``k_from`` to ``k_final`` (both included), or ``[k_final]`` for one iteration."""
+    if n_iter <= 0:
+        return []
+    if n_iter == 1 or k_from >= k_final:
+        return [k_final] * n_iter
+    return [int(round(k)) for k in np.linspace(k_from, k_final, n_iter)]
+
+
 def polish_bijective(
-    C_ts: np.ndarray, source: Spectrum, target: Spectrum, *, n_iter: int = 2
+    C_ts: np.ndarray,
+    source: Spectrum,
+    target: Spectrum,
+    *,
+    n_iter: int = 2,
+    k_from: int | None = None,
+    k_final: int | None = None,
 ) -> Refined:
-    """Maps of ``C_ts`` on every vertex, then ``n_iter`` bijective ZoomOut iterations at its size
-    on every vertex of both shapes.
+    """Maps of ``C_ts`` on every vertex, then ``n_iter`` bijective ZoomOut iterations on every
+    vertex of both shapes, growing the basis from ``k_from`` to ``k_final`` (both default to
+    ``C_ts``'s size: every iteration at that size).
 
     Subsampled iterations fit ``C`` on ~1000 vertices per side; only fits on every vertex let
-    the maps become exact where the shapes allow it (a re-ordered copy).
+    the maps become exact where the shapes allow it (a re-ordered copy). Starting below the
+    subsampled map's size drops its highest coefficients, where the samples' quantisation sits,
+    and lets the fits on every vertex rebuild them.
     """
     C = C_ts
     k = C.shape[1]
+    k_final = k if k_final is None else min(k_final, source.evecs.shape[1], target.evecs.shape[1])
+    k_from = k_final if k_from is None else k_from
     all_t, all_s = _sampled(target, None), _sampled(source, None)
     t2s, s2t = _land_both(C, all_t, all_s)
-    for _ in range(n_iter):
+    for k in polish_sizes(k_from, k_final, n_iter):
         C = 0.5 * (_fit(all_t, t2s, source.evecs, k) + _fit(all_s, s2t, target.evecs, k).T)
         t2s, s2t = _land_both(C, all_t, all_s)
     return Refined(C, t2s, s2t)

@@ -402,3 +402,31 @@ def test_starts_that_agree_after_the_probes_are_refined_once(bumpy: cr.Mesh) -> 
     assert off.info["start_gap"] == float("inf")
     with pytest.raises(cr.InvalidOptionError, match="agree_gap"):
         cr.match(bumpy, target, agree_gap=-1.0)
+
+
+def test_polish_cuts_the_grown_map_and_grows_it_back_on_every_vertex(bumpy: cr.Mesh) -> None:
+    from correspondence.laplacian import mesh_spectrum
+    from correspondence.refine import polish_bijective, polish_sizes
+
+    assert polish_sizes(70, 100, 3) == [70, 85, 100]
+    assert polish_sizes(70, 100, 1) == [100] and polish_sizes(70, 100, 0) == []
+    assert polish_sizes(100, 100, 2) == [100, 100]
+    perm = np.random.default_rng(9).permutation(bumpy.n_vertices)
+    target = bumpy.permuted(perm)
+    spec_s, spec_t = mesh_spectrum(bumpy, 40), mesh_spectrum(target, 40)
+    # A 34-function map of the true correspondence, blurred: the polish cuts it to 28
+    # functions and grows it to 40 on every vertex, ending exact and at full size.
+    exact = pointwise_to_fmap(perm, spec_s.evecs, spec_t.evecs, spec_t.mass, 34, 34)
+    noisy = exact + 0.02 * np.random.default_rng(1).standard_normal(exact.shape)
+    out = polish_bijective(noisy, spec_s, spec_t, n_iter=3, k_from=28, k_final=40)
+    assert out.C_ts.shape == (40, 40)
+    assert np.array_equal(out.target_to_source, perm)
+    assert np.array_equal(perm[out.source_to_target], np.arange(bumpy.n_vertices))
+    res = cr.match(bumpy, target, n_eig=40)
+    assert res.fmap.shape == (40, 40) and np.array_equal(res.target_to_source, perm)
+    assert cr.match(bumpy, target, n_eig=40, n_full=0).fmap.shape == (40, 40)
+    for bad in (0.0, 1.2, float("nan")):
+        with pytest.raises(cr.InvalidOptionError, match="polish_from"):
+            FMOptions(polish_from=bad)
+    with pytest.raises(cr.InvalidOptionError, match="n_full"):
+        FMOptions(n_full=-1)
