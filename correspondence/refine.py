@@ -249,7 +249,7 @@ def polish_sizes(k_from: int, k_final: int, n_iter: int) -> list[int]:
         return []
     if n_iter == 1 or k_from >= k_final:
         return [k_final] * n_iter
-    return [int(round(k)) for k in np.linspace(k_from, k_final, n_iter)]
+    return np.rint(np.linspace(k_from, k_final, n_iter)).astype(int).tolist()
 
 
 def polish_bijective(
@@ -271,8 +271,9 @@ def polish_bijective(
     and lets the fits on every vertex rebuild them.
     """
     C = C_ts
-    k = C.shape[1]
-    k_final = k if k_final is None else min(k_final, source.evecs.shape[1], target.evecs.shape[1])
+    if k_final is None:
+        k_final = C.shape[1]
+    k_final = min(k_final, source.evecs.shape[1], target.evecs.shape[1])
     k_from = k_final if k_from is None else k_from
     all_t, all_s = _sampled(target, None), _sampled(source, None)
     t2s, s2t = _land_both(C, all_t, all_s)
