@@ -26,7 +26,10 @@ shake (turned 15° in both), the cpd pliers row's fit lost its inliers (region m
 72 mm, the same lift failure), the other rows moved in the third or fourth digit; and
 re-recorded when the ablation removed the ``refine_guard`` and ``ring_vote`` stages: the guard
 had undone the surface refinement of the teddy C2 arm (fm and oracle), which is now kept
-(shift 8.4 mm), so both pass the rotation and fail the shake instead (turned 15°). Running
+(shift 8.4 mm), so both pass the rotation and fail the shake instead (turned 15°); and
+re-recorded when FM's polish began by cutting the map to 70 functions (issue #16): the fm row's
+region residual 1.924 → 1.848 mm and region match error 0.70 → 0.46 mm, no outcome changed, the
+other five rows unchanged to the digit. Running
 the same trials must give the same rows: a change that moves any of them changes behaviour and
 must say so, re-recording the file with the reason in its commit.
 
