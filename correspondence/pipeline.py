@@ -451,7 +451,8 @@ def _finish(
 ) -> Refined:
     if isinstance(refined, Refined):
         return refined
-    k_from = max(2, min(refined.shape[1], round(opts.polish_from * k_final)))
+    # The refined map has k_final functions (every start grows to it); polish_from <= 1.
+    k_from = max(2, round(opts.polish_from * k_final))
     return polish_bijective(refined, src, tgt, n_iter=opts.n_full, k_from=k_from, k_final=k_final)
 
 
